@@ -1,0 +1,201 @@
+"""Planning benchmark: success, initial planning time and projection statistics per variant.
+
+    python -m eval.bench_plan --scene supine --trials 50
+    python -m eval.bench_plan --scene all --trials 10 --variants all --json bench.json
+
+Each trial plans from the scene's rest pose to a goal drawn by `planners.sample_goal` with the
+trial's own seed, so every variant sees the same queries. Projection statistics come from random
+samples drawn the way each projector is used: the paper's sampler (uniform robot angles, the arm at
+rest) for ``handshake`` and ``dls``, uniform arm angles for ``analytic``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from tqdm import tqdm
+
+from planners import CRRTConnectOptions, plan, sample_goal
+from toolkit import PROJECTOR_NAMES, CoupledSystem
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One planner configuration."""
+
+    planner: str
+    space: str
+    projector: str
+    sampler: str = "human"
+
+    @property
+    def label(self) -> str:
+        extra = "" if self.sampler == "human" else f"/{self.sampler}-sampler"
+        return f"{self.planner}/{self.space}/{self.projector}{extra}"
+
+
+DEFAULT_VARIANTS = (Variant("crrtc", "chart", "analytic"),)
+ALL_VARIANTS = (
+    Variant("crrtc", "chart", "analytic"),
+    Variant("crrtc", "chart", "analytic", sampler="robot"),
+    Variant("crrtc", "joint", "handshake", sampler="robot"),
+    Variant("crrtc", "joint", "dls", sampler="robot"),
+    Variant("RRTConnect", "atlas", "dls"),
+    Variant("RRTConnect", "projected", "dls"),
+    Variant("RRTConnect", "tangent_bundle", "dls"),
+)
+
+
+def projection_stats(system: CoupledSystem, name: str, samples: int, seed: int) -> dict:
+    """Success rates and median time of one projector on random samples."""
+    rng = np.random.default_rng(seed)
+    m = system.model
+    rest = system.rest_state()
+    projector = system.projector(name)
+    times, converged, valid = [], 0, 0
+    for _ in range(samples):
+        x = rest.copy()
+        if name == "analytic":
+            x[6:] = rng.uniform(m.x_lower[6:], m.x_upper[6:])
+        else:
+            x[:6] = rng.uniform(m.x_lower[:6], m.x_upper[:6])
+        t = time.perf_counter()
+        r = projector.project(x)
+        times.append(time.perf_counter() - t)
+        converged += r.success
+        valid += bool(r.success and system.validity.is_valid(r.x))
+    return {
+        "projector": name,
+        "samples": samples,
+        "converged_rate": converged / samples,
+        "valid_rate": valid / samples,
+        "median_time_us": float(np.median(times) * 1e6),
+    }
+
+
+def run_variant(
+    system: CoupledSystem,
+    variant: Variant,
+    trials: int,
+    time_limit_s: float,
+    goal_seed: int,
+    progress: bool,
+) -> dict:
+    """Plan ``trials`` queries with one variant; return its summary row."""
+    start = system.rest_state()
+    times, ok, calls, succ, pos, rot = [], 0, 0, 0, [], []
+    options = CRRTConnectOptions(sampler=variant.sampler)
+    for i in tqdm(
+        range(trials),
+        desc=f"{system.scene.name} {variant.label}",
+        disable=not progress,
+        file=sys.stderr,
+        leave=False,
+    ):
+        goal = sample_goal(system, np.random.default_rng(goal_seed + i))
+        r = plan(
+            system,
+            start,
+            goal,
+            planner=variant.planner,
+            space=variant.space,
+            projector=variant.projector,
+            time_limit_s=time_limit_s,
+            seed=i,
+            options=options,
+        )
+        times.append(r.planning_time_s)
+        ok += r.success
+        calls += r.projection_calls
+        succ += r.projection_successes
+        if r.success:
+            pos.append(r.max_contact_pos_error_m)
+            rot.append(r.max_contact_rot_error_rad)
+    return {
+        "scene": system.scene.name,
+        "variant": variant.label,
+        "trials": trials,
+        "success": ok,
+        "median_time_s": float(np.median(times)),
+        "p95_time_s": float(np.percentile(times, 95)),
+        "mean_time_s": float(np.mean(times)),
+        "planner_projection_success_rate": succ / calls if calls else float("nan"),
+        "max_contact_pos_error_m": float(max(pos)) if pos else float("nan"),
+        "max_contact_rot_error_rad": float(max(rot)) if rot else float("nan"),
+    }
+
+
+def format_table(rows: list[dict], proj: list[dict]) -> str:
+    """The benchmark as two plain-text tables."""
+    head = (
+        f"{'scene':7} {'variant':44} {'success':>9} {'median s':>9} {'p95 s':>8} "
+        f"{'proj ok':>8} {'max pos m':>10} {'max rot rad':>11}"
+    )
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(
+            f"{r['scene']:7} {r['variant']:44} {r['success']:>4}/{r['trials']:<4} "
+            f"{r['median_time_s']:9.3f} {r['p95_time_s']:8.3f} "
+            f"{r['planner_projection_success_rate']:8.3f} {r['max_contact_pos_error_m']:10.1e} "
+            f"{r['max_contact_rot_error_rad']:11.1e}"
+        )
+    lines.append("")
+    head2 = (
+        f"{'scene':7} {'projector':10} {'samples':>8} {'converged':>10} {'valid':>7} "
+        f"{'median us':>10}"
+    )
+    lines += [head2, "-" * len(head2)]
+    for p in proj:
+        lines.append(
+            f"{p['scene']:7} {p['projector']:10} {p['samples']:8d} "
+            f"{p['converged_rate']:10.3f} {p['valid_rate']:7.3f} "
+            f"{p['median_time_us']:10.1f}"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", default="all", help="supine, seated, a TOML path, or all")
+    ap.add_argument("--trials", type=int, default=50)
+    ap.add_argument("--variants", choices=("default", "all"), default="default")
+    ap.add_argument("--time-limit", type=float, default=10.0, help="per query [s]")
+    ap.add_argument("--goal-seed", type=int, default=1000, help="goal i uses seed goal_seed + i")
+    ap.add_argument("--projection-samples", type=int, default=1000)
+    ap.add_argument("--json", help="also write the results to this JSON file")
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+    if args.trials < 1:
+        ap.error("--trials must be at least 1")
+    scenes = ["supine", "seated"] if args.scene == "all" else [args.scene]
+    variants = DEFAULT_VARIANTS if args.variants == "default" else ALL_VARIANTS
+    rows, proj = [], []
+    for name in scenes:
+        system = CoupledSystem(name)
+        for v in variants:
+            rows.append(
+                run_variant(
+                    system, v, args.trials, args.time_limit, args.goal_seed, not args.no_progress
+                )
+            )
+        for p in PROJECTOR_NAMES:
+            proj.append(
+                {
+                    "scene": system.scene.name,
+                    **projection_stats(system, p, args.projection_samples, args.goal_seed),
+                }
+            )
+    print(format_table(rows, proj))
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as f:
+            json.dump({"plans": rows, "projections": proj, "args": vars(args)}, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,372 @@
+"""Constraint-RRTConnect with projection steering (the paper's planner, and a faster chart variant).
+
+Two trees grow from the start and the goal as in RRT-Connect. Every inserted edge is a dense list of
+waypoints on the contact manifold, each certified valid, no joint moving more than
+``waypoint_step_rad`` between two; extension stops at the last valid waypoint.
+
+Steering (``steer``):
+- ``chart``: interpolate the arm's angles ``q_H`` (the manifold's natural chart) and solve the robot
+  in closed form on the branch nearest the previous waypoint; where the robot would move more than a
+  waypoint step, the ``q_H`` step is bisected; a branch jump that bisection cannot resolve stops the
+  edge.
+- ``joint``: the paper's scheme: interpolate the robot's joints toward the target and project each
+  waypoint with the chosen projector (seeded with the previous waypoint), stopping when a waypoint
+  fails projection or validity or stops making progress.
+
+Sampling (``sampler``): ``human`` draws ``q_H`` uniformly in the range of motion; ``robot`` (the
+paper's) draws ``q_R`` uniformly in the robot's limits and projects it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from toolkit import CoupledSystem, UnknownNameError
+from toolkit.projectors import AnalyticProjector, Projector
+from toolkit.validity import MemoizedValidity, ValidityChecker
+
+TWO_PI = 2.0 * np.pi
+STEER_NAMES: tuple[str, ...] = ("chart", "joint")
+SAMPLER_NAMES: tuple[str, ...] = ("human", "robot")
+
+
+@dataclass(frozen=True)
+class CRRTConnectOptions:
+    """Settings of `CRRTConnect`.
+
+    Attributes:
+        steer: ``chart`` or ``joint`` (see the module docstring).
+        sampler: ``human`` or ``robot``.
+        waypoint_step_rad: Largest joint change between consecutive waypoints [rad].
+        extend_step_rad: Largest distance (max over joints) of one EXTEND toward a sample [rad].
+        max_bisections: The shortest chart step is the longest one over 2**max_bisections.
+        try_direct: First try to connect start and goal directly.
+        root_bias: Probability of sampling near a root of the other tree instead of uniformly.
+        root_bias_sigma_rad: Standard deviation of that sample around the root [rad].
+    """
+
+    steer: str = "chart"
+    sampler: str = "human"
+    waypoint_step_rad: float = 0.049
+    extend_step_rad: float = 0.6
+    max_bisections: int = 12
+    try_direct: bool = True
+    root_bias: float = 0.0
+    root_bias_sigma_rad: float = 0.3
+
+    def __post_init__(self) -> None:
+        if self.steer not in STEER_NAMES:
+            raise UnknownNameError("steering", self.steer, STEER_NAMES)
+        if self.sampler not in SAMPLER_NAMES:
+            raise UnknownNameError("sampler", self.sampler, SAMPLER_NAMES)
+        if not 0.0 < self.waypoint_step_rad <= 0.5 or self.extend_step_rad <= 0.0:
+            raise ValueError("step sizes must be positive (waypoint step at most 0.5 rad)")
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    """What a search returns before densification and certification."""
+
+    success: bool
+    path: np.ndarray
+    reason: str
+    tree_sizes: tuple[int, ...]
+    projection_calls: int
+    projection_successes: int
+    iterations: int
+
+
+class _Tree:
+    """Nodes (full states), parents and the dense edge from each parent."""
+
+    def __init__(self, roots: list[np.ndarray], key_slice: slice) -> None:
+        self.nodes = list(roots)
+        self.n_roots = len(roots)
+        self.parents = [-1] * len(roots)
+        self.edges: list[list[np.ndarray]] = [[] for _ in roots]
+        self._keys = np.empty((max(256, 2 * len(roots)), 10))
+        self._keys[: len(roots)] = roots
+        self._slice = key_slice
+
+    def __len__(self) -> int:
+        return len(self.nodes)
+
+    def nearest(self, target: np.ndarray, full: bool = False) -> int:
+        """Nearest node to ``target``: on the key coordinates, or on the full state (robot
+        angles compared modulo whole turns)."""
+        if full:
+            d = self._keys[: len(self.nodes)] - target
+            d[:, :6] = (d[:, :6] + np.pi) % TWO_PI - np.pi  # whole robot turns do not count
+            return int(np.argmin((d**2).sum(axis=1)))
+        keys = self._keys[: len(self.nodes), self._slice]
+        return int(np.argmin(((keys - target) ** 2).sum(axis=1)))
+
+    def add(self, parent: int, edge: list[np.ndarray]) -> int:
+        n = len(self.nodes)
+        if n == len(self._keys):
+            self._keys = np.vstack([self._keys, np.empty_like(self._keys)])
+        self._keys[n] = edge[-1]
+        self.nodes.append(edge[-1])
+        self.parents.append(parent)
+        self.edges.append(edge)
+        return n
+
+    def path_to_root(self, i: int) -> list[np.ndarray]:
+        """Waypoints from node ``i`` back to the root (both included)."""
+        out = [self.nodes[i]]
+        while self.parents[i] >= 0:
+            out.extend(reversed(self.edges[i][:-1]))
+            i = self.parents[i]
+            out.append(self.nodes[i])
+        return out
+
+
+class CRRTConnect:
+    """Bidirectional RRT on the contact manifold with projection steering."""
+
+    def __init__(
+        self,
+        system: CoupledSystem,
+        projector: Projector,
+        options: CRRTConnectOptions | None = None,
+        validity: ValidityChecker | MemoizedValidity | None = None,
+    ) -> None:
+        self.system = system
+        self.validity = system.validity if validity is None else validity
+        self.options = options if options is not None else CRRTConnectOptions()
+        self.projector = projector
+        self._analytic = AnalyticProjector(system.model, system.constraint, system.ik)
+        self._lower = system.model.x_lower
+        self._upper = system.model.x_upper
+        self.projection_calls = 0
+        self.projection_successes = 0
+        self.allow_wrap = True
+
+    # -- waypoint generation ------------------------------------------------------------------
+    def _valid(self, x: np.ndarray) -> bool:
+        return self.validity.is_valid(x).valid
+
+    def _project(self, x: np.ndarray) -> np.ndarray | None:
+        self.projection_calls += 1
+        r = self.projector.project(x)
+        if r.success:
+            self.projection_successes += 1
+            return r.x
+        return None
+
+    def _steer_chart(
+        self, start: np.ndarray, target: np.ndarray, max_dist: float
+    ) -> list[np.ndarray]:
+        """Waypoints from ``start`` toward ``target``'s arm angles, at most ``max_dist`` away.
+
+        The arm moves on the straight line in ``q_H``; the step along it adapts so that no
+        joint (robot included) moves more than a waypoint step: a step that would is retried
+        shorter, and the next step is sized from the last one's robot-to-arm motion ratio.
+        """
+        h = self.options.waypoint_step_rad
+        d = target[6:] - start[6:]
+        dist = float(np.abs(d).max())
+        if dist == 0.0:
+            return []
+        t_end = min(1.0, max_dist / dist)
+        dt_max = h / dist
+        dt_min = dt_max / 2.0**self.options.max_bisections
+        dt = dt_max
+        t = 0.0
+        out: list[np.ndarray] = []
+        cur = start
+        while t < t_end:
+            t_try = min(t + dt, t_end)
+            q_H = target[6:].copy() if t_try == 1.0 else start[6:] + d * t_try
+            self.projection_calls += 1
+            q_R, _ = self._analytic.robot_for_arm(q_H, cur[:6])
+            if q_R is None:
+                break
+            self.projection_successes += 1
+            move = float(np.abs(q_R - cur[:6]).max())
+            if move > h:
+                if dt <= dt_min:
+                    break  # the robot jumps however short the step: a branch change
+                dt = max(dt_min, dt * 0.8 * h / move)
+                continue
+            x = np.concatenate([q_R, q_H])
+            if not self._valid(x):
+                break
+            out.append(x)
+            cur = x
+            t = t_try
+            dt = min(dt_max, 2.0 * dt, dt * 0.9 * h / max(move, 1e-12))
+        return out
+
+    def _steer_joint(
+        self, start: np.ndarray, target: np.ndarray, max_dist: float
+    ) -> list[np.ndarray]:
+        """The paper's steering: step the robot's joints toward ``target``, project each waypoint.
+
+        The robot step shrinks (down to 2**-max_bisections of a waypoint step) when the projected
+        waypoint moves some joint (often the arm's, dragged by the grasp) more than a waypoint
+        step, and grows back after a step that fits.
+        """
+        h = self.options.waypoint_step_rad
+        frac_min = 2.0**-self.options.max_bisections
+        frac = 1.0
+        out: list[np.ndarray] = []
+        cur = start
+        travelled = 0.0
+        while travelled < max_dist:
+            if np.abs(target - cur).max() <= h:
+                if np.abs(target - cur).max() > 0.0 and self._valid(target):
+                    out.append(target.copy())
+                break
+            gap = target[:6] - cur[:6]
+            dist = float(np.abs(gap).max())
+            seed = cur.copy()
+            seed[:6] += gap * min(1.0, frac * h / max(dist, 1e-12))
+            x = self._project(seed)
+            if x is None:
+                break
+            if np.abs(x - cur).max() > h:
+                if frac <= frac_min:
+                    break
+                frac = max(frac_min, 0.5 * frac)
+                continue
+            if np.linalg.norm(target - x) >= np.linalg.norm(target - cur) - 1e-9 or not self._valid(
+                x
+            ):
+                break  # no progress toward the target, or an invalid waypoint
+            travelled += float(np.abs(x - cur).max())
+            out.append(x)
+            cur = x
+            frac = min(1.0, 2.0 * frac)
+        return out
+
+    def _steer(self, start: np.ndarray, target: np.ndarray, max_dist: float) -> list[np.ndarray]:
+        if self.options.steer == "chart":
+            return self._steer_chart(start, target, max_dist)
+        return self._steer_joint(start, target, max_dist)
+
+    # -- sampling -----------------------------------------------------------------------------
+    def _sample(self, rng: np.random.Generator, rest: np.ndarray) -> np.ndarray | None:
+        if self.options.sampler == "human":
+            x = rest.copy()
+            x[6:] = rng.uniform(self._lower[6:], self._upper[6:])
+            if self.options.steer == "joint":
+                return self._project(x)
+            return x
+        x = rest.copy()
+        x[:6] = rng.uniform(self._lower[:6], self._upper[:6])
+        return self._project(x)
+
+    def _offset(self, a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+        """``a - b`` when the two states are the same configuration, else None.
+
+        With ``allow_wrap``, robot angles may differ by whole turns (the same physical robot);
+        the offset is then a multiple of 2 pi in those joints.
+        """
+        d = a - b
+        if np.abs(d).max() <= 1e-6:
+            return np.zeros(10)
+        if not self.allow_wrap:
+            return None
+        turns = np.round(d / TWO_PI)
+        turns[6:] = 0.0
+        if np.abs(d - TWO_PI * turns).max() <= 1e-6:
+            return TWO_PI * turns
+        return None
+
+    # -- search ---------------------------------------------------------------------------------
+    def solve(
+        self,
+        start: np.ndarray,
+        goals: list[np.ndarray],
+        rng: np.random.Generator,
+        time_limit_s: float,
+    ) -> SearchResult:
+        """Search for a path from ``start`` to any of ``goals`` (valid states) within the limit.
+
+        Several goals (the same arm configuration held on different robot branches) root one
+        goal tree; the path ends at whichever the search reaches.
+        """
+        t_end = time.perf_counter() + time_limit_s
+        self.projection_calls = self.projection_successes = 0
+        key = slice(6, 10) if self.options.steer == "chart" else slice(0, 6)
+        trees = (_Tree([start], key), _Tree(list(goals), key))
+        it = 0
+        if self.options.try_direct:
+            for goal in goals:
+                edge = self._steer(start, goal, math.inf)
+                if edge and self._offset(edge[-1], goal) is not None:
+                    return self._result(True, [start, *edge], "", trees, it)
+        a, b = trees
+        while time.perf_counter() < t_end:
+            it += 1
+            if self.options.root_bias > 0.0 and rng.random() < self.options.root_bias:
+                root = b.nodes[int(rng.integers(b.n_roots))].copy()
+                root[6:] += rng.normal(0.0, self.options.root_bias_sigma_rad, 4)
+                target = np.clip(root, self._lower, self._upper)
+            else:
+                target = self._sample(rng, start)
+            if target is None:
+                a, b = b, a
+                continue
+            ia = a.nearest(target[key])
+            edge = self._steer(a.nodes[ia], target, self.options.extend_step_rad)
+            if edge:
+                new = a.add(ia, edge)
+                x_new = a.nodes[new]
+                ib = b.nearest(x_new, full=True)
+                edge_b = self._steer(b.nodes[ib], x_new, math.inf)
+                if edge_b:
+                    new_b = b.add(ib, edge_b)
+                    offset = self._offset(x_new, b.nodes[new_b])
+                    if offset is not None:
+                        path = self._join(
+                            a.path_to_root(new)[::-1],
+                            b.path_to_root(new_b)[1:],
+                            offset,
+                            a_is_start=a is trees[0],
+                        )
+                        if path is not None:
+                            return self._result(True, path, "", trees, it)
+            a, b = b, a
+        return self._result(False, [], f"time limit of {time_limit_s} s reached", trees, it)
+
+    def _join(
+        self,
+        part_a: list[np.ndarray],
+        part_b: list[np.ndarray],
+        offset: np.ndarray,
+        a_is_start: bool,
+    ) -> list[np.ndarray] | None:
+        """Start-to-goal path from tree A's half (root to meeting point) and tree B's half
+        (meeting point to root); the goal tree's half is shifted by whole turns to meet the start
+        tree's. None if that shift leaves the joint limits."""
+        if a_is_start:
+            shifted = [x + offset for x in part_b]
+            path = part_a + shifted
+        else:
+            shifted = [x - offset for x in part_a]
+            path = (shifted + part_b)[::-1]
+        if np.any(offset) and any(
+            np.any(x < self._lower) or np.any(x > self._upper) for x in shifted
+        ):
+            return None
+        return path
+
+    def _result(
+        self, ok: bool, path: list[np.ndarray], reason: str, trees: tuple[_Tree, _Tree], it: int
+    ) -> SearchResult:
+        arr = np.array(path) if path else np.empty((0, 10))
+        return SearchResult(
+            ok,
+            arr,
+            reason,
+            (len(trees[0]), len(trees[1])),
+            self.projection_calls,
+            self.projection_successes,
+            it,
+        )

@@ -1,0 +1,286 @@
+"""OMPL's constrained planners on the contact manifold (the OMPL 2.x nanobind bindings).
+
+The contact constraint becomes an `ob.Constraint` (ambient dimension 10, co-dimension 6) whose
+``function`` and ``jacobian`` are `toolkit.ContactConstraint`'s and whose ``project`` is one of our
+projectors. `solve_ompl` wraps it in one of OMPL's constrained state spaces and runs one of OMPL's
+geometric planners on it:
+
+- ``atlas`` (`ob.AtlasStateSpace`): charts anchored at the start and at every goal. Sampling,
+  steering and interpolation go through the charts' own Newton iteration on ``function`` and
+  ``jacobian``; OMPL never calls ``project``, so the ``projector`` argument does not change the
+  search (analytic and dls give the same result for the same seed).
+- ``tangent_bundle`` (`ob.TangentBundleStateSpace`): the same charts, but steering walks on the
+  tangent planes and projects lazily (again with the charts' Newton iteration, never ``project``).
+- ``projected`` (`ob.ProjectedStateSpace`): every sample and every steering step of ``delta`` is
+  projected with our ``project``. Use ``dls`` here: it is a proper Newton-style projection. The
+  ``analytic`` projector keeps the arm's angles and re-solves the robot on the branch nearest the
+  seed; it lands exactly on the manifold but is not an orthogonal projection, so a steering step
+  toward a sample mostly moves the arm while the robot's joints follow.
+
+Goals: every state of ``goals`` (the requested goal, then the same arm pose held on other robot
+branches) goes into one `ob.GoalStates`; bidirectional planners root their goal tree at them as
+they sample goals, so the path ends at whichever is reached first.
+
+Every callback catches its exceptions (an exception escaping a callback aborts the process under
+the threaded planners). All OMPL objects live in `solve_ompl`'s scope and the callbacks capture no
+OMPL object, so no reference cycle keeps them alive (which would print "nanobind: leaked" at exit).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import ompl.base as ob
+import ompl.geometric as og
+import ompl.util as ou
+
+from planners.crrtc import SearchResult
+from toolkit import CoupledSystem, UnknownNameError
+from toolkit.projectors import Projector
+
+OMPL_PLANNERS: tuple[str, ...] = (
+    "RRTConnect",
+    "RRT",
+    "RRTstar",
+    "InformedRRTstar",
+    "SORRTstar",
+    "AORRTC",
+    "BITstar",
+    "PRM",
+    "PRMstar",
+    "FMT",
+    "BFMT",
+    "KPIECE1",
+    "BKPIECE1",
+    "LBKPIECE1",
+)
+OMPL_SPACES: tuple[str, ...] = ("atlas", "projected", "tangent_bundle")
+
+AMBIENT_DIM = 10
+CO_DIM = 6
+CONSTRAINT_TOLERANCE = 1e-5  # OMPL's test |F(x)| <= tol; our projectors stop at 1e-6 per part
+DELTA = 0.05  # OMPL defaults (ConstrainedStateSpace, AtlasStateSpace)
+LAMBDA = 2.0
+ATLAS_EPSILON = 0.05
+ATLAS_RHO = 0.25
+ATLAS_ALPHA = math.pi / 8.0
+ATLAS_EXPLORATION = 0.75
+
+
+class ContactOMPLConstraint(ob.Constraint):
+    """The contact constraint as OMPL sees it, with our projector behind ``project``.
+
+    Attributes:
+        projection_calls, projection_successes: How often OMPL called ``project`` and how often
+            the projector succeeded.
+    """
+
+    def __init__(
+        self, system: CoupledSystem, projector: Projector, tolerance: float = CONSTRAINT_TOLERANCE
+    ) -> None:
+        super().__init__(AMBIENT_DIM, CO_DIM, tolerance)
+        self._constraint = system.constraint
+        self._projector = projector
+        self.projection_calls = 0
+        self.projection_successes = 0
+
+    def function(self, x: np.ndarray, out: np.ndarray) -> None:
+        """``out[:] = residual(x)``; a large residual if the evaluation fails (never raises)."""
+        try:
+            out[:] = self._constraint.residual(np.asarray(x, dtype=float))
+        except Exception:  # an exception here would abort the process under threaded planners
+            out[:] = 1.0  # off the manifold: a failing evaluation must not count as satisfied
+
+    def jacobian(self, x: np.ndarray, out: np.ndarray) -> None:
+        """``out[:, :] = d residual / dx``; zeros if the evaluation fails (never raises)."""
+        try:
+            out[:, :] = self._constraint.jacobian(np.asarray(x, dtype=float))
+        except Exception:
+            out[:, :] = 0.0
+
+    def project(self, x: np.ndarray) -> bool:
+        """Project ``x`` in place with our projector; True on success (never raises).
+
+        On failure the projector's last iterate is written back, as OMPL's own Newton does.
+        """
+        self.projection_calls += 1
+        try:
+            r = self._projector.project(np.array(x, dtype=float))
+            x[:] = r.x
+            if r.success:
+                self.projection_successes += 1
+            return bool(r.success)
+        except Exception:
+            return False
+
+
+def _make_planner(name: str, si: ob.SpaceInformation) -> ob.Planner:
+    if name not in OMPL_PLANNERS:
+        raise UnknownNameError("OMPL planner", name, OMPL_PLANNERS)
+    return getattr(og, name)(si)
+
+
+def _validity_checker(system: CoupledSystem, contact: bool):
+    """OMPL's state validity test: `ValidityChecker.is_valid`, or without the contact test.
+
+    The tangent bundle checks states on its tangent planes, up to ``epsilon`` off the manifold,
+    so there the contact residual is left to OMPL's own projection (``contact=False``).
+    """
+    validity = system.validity
+    model = system.model
+
+    def is_valid(state: ob.State) -> bool:
+        try:
+            x = np.array([state[i] for i in range(AMBIENT_DIM)])
+            if contact:
+                return bool(validity.is_valid(x).valid)
+            return validity.within_limits(x) is None and model.first_collision(x) is None
+        except Exception:
+            return False
+
+    return is_valid
+
+
+def _state_array(state: ob.State) -> np.ndarray:
+    return np.array([state[i] for i in range(AMBIENT_DIM)])
+
+
+def solve_ompl(
+    system: CoupledSystem,
+    start: np.ndarray,
+    goals: list[np.ndarray],
+    *,
+    planner: str,
+    space: str,
+    projector: Projector,
+    rng: np.random.Generator,
+    time_limit_s: float,
+) -> SearchResult:
+    """Search with OMPL's ``planner`` on its constrained ``space``.
+
+    Args:
+        system: The scene's coupled system.
+        start: A valid start state (10,) [rad].
+        goals: Valid goal states; the first is the requested goal, the others hold its arm pose on
+            other robot branches. All of them become one `ob.GoalStates`.
+        planner: One of `OMPL_PLANNERS`.
+        space: One of `OMPL_SPACES` (see the module docstring for which projector suits which).
+        projector: Behind the constraint's ``project`` (only the ``projected`` space calls it).
+        rng: Seeds OMPL's global random generator (one draw).
+        time_limit_s: OMPL's solve time limit [s].
+
+    Returns:
+        The interpolated OMPL path as an (n, 10) array; ``success`` only for an exact solution.
+        ``tree_sizes`` is the planner data's vertex count; ``iterations`` is 0 (not reported).
+
+    Raises:
+        UnknownNameError: unknown planner or space.
+    """
+    if planner not in OMPL_PLANNERS:
+        raise UnknownNameError("OMPL planner", planner, OMPL_PLANNERS)
+    if space not in OMPL_SPACES:
+        raise UnknownNameError(f"space for {planner}", space, OMPL_SPACES)
+    if not goals:
+        raise ValueError("at least one goal is needed")
+    previous_level = ou.getLogLevel()
+    ou.setLogLevel(ou.LOG_NONE)  # setSeed logs an error when RNGs already exist; that is fine
+    try:
+        ou.RNG.setSeed(int(rng.integers(1, 2**31 - 1)))
+        ou.setLogLevel(ou.LOG_WARN if previous_level.value < ou.LOG_WARN.value else previous_level)
+        return _solve(
+            system,
+            np.asarray(start, dtype=float),
+            [np.asarray(g, dtype=float) for g in goals],
+            planner,
+            space,
+            projector,
+            time_limit_s,
+        )
+    finally:
+        ou.setLogLevel(previous_level)
+
+
+def _solve(
+    system: CoupledSystem,
+    start: np.ndarray,
+    goals: list[np.ndarray],
+    planner: str,
+    space: str,
+    projector: Projector,
+    time_limit_s: float,
+) -> SearchResult:
+    m = system.model
+    ambient = ob.RealVectorStateSpace(AMBIENT_DIM)
+    bounds = ob.RealVectorBounds(AMBIENT_DIM)
+    for i in range(AMBIENT_DIM):
+        bounds.setLow(i, float(m.x_lower[i]))
+        bounds.setHigh(i, float(m.x_upper[i]))
+    ambient.setBounds(bounds)
+    constraint = ContactOMPLConstraint(system, projector)
+
+    if space == "projected":
+        css = ob.ProjectedStateSpace(ambient, constraint)
+        si = ob.ConstrainedSpaceInformation(css)
+    elif space == "atlas":
+        css = ob.AtlasStateSpace(ambient, constraint)
+        si = ob.ConstrainedSpaceInformation(css)
+    else:
+        css = ob.TangentBundleStateSpace(ambient, constraint)
+        si = ob.TangentBundleSpaceInformation(css)
+    css.setDelta(DELTA)
+    css.setLambda(LAMBDA)
+    if space != "projected":
+        css.setEpsilon(ATLAS_EPSILON)
+        css.setRho(ATLAS_RHO)
+        css.setAlpha(ATLAS_ALPHA)
+        css.setExploration(ATLAS_EXPLORATION)
+
+    ss = og.SimpleSetup(si)
+    ss.setStateValidityChecker(_validity_checker(system, contact=space != "tangent_bundle"))
+
+    s0 = css.allocState()
+    s0.copy(start.tolist())
+    goal_states = []
+    for g in goals:
+        s = css.allocState()
+        s.copy(g.tolist())
+        goal_states.append(s)
+    if space != "projected":
+        css.anchorChart(s0)
+        for s in goal_states:
+            css.anchorChart(s)
+    ss.setStartState(s0)
+    goal = ob.GoalStates(si)
+    for s in goal_states:
+        goal.addState(s)
+    ss.setGoal(goal)
+    objective = ob.PathLengthOptimizationObjective(si)
+    objective.setCostThreshold(objective.infiniteCost())  # any solution is good enough: stop
+    ss.setOptimizationObjective(objective)
+    ss.setPlanner(_make_planner(planner, si))
+    ss.setup()
+
+    status = ss.solve(float(time_limit_s))
+    exact = bool(status) and ss.haveExactSolutionPath()
+    path_arr = np.empty((0, AMBIENT_DIM))
+    if exact:
+        path = ss.getSolutionPath()
+        path.interpolate()
+        path_arr = np.array([_state_array(s) for s in path.getStates()])
+    data = ob.PlannerData(si)
+    ss.getPlannerData(data)
+    n_vertices = int(data.numVertices())
+    reason = "" if exact else f"OMPL {planner} on {space}: {status.asString()}"
+    result = SearchResult(
+        exact,
+        path_arr,
+        reason,
+        (n_vertices,),
+        constraint.projection_calls,
+        constraint.projection_successes,
+        0,
+    )
+    ss.clear()
+    css.clear()
+    return result

@@ -1,0 +1,212 @@
+"""Planner tests: certified paths, independent residual checks, determinism, typed errors."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from planners import (
+    CRRTConnectOptions,
+    certify_path,
+    continue_robot,
+    densify_path,
+    goal_alternatives,
+    plan,
+    sample_goal,
+)
+from toolkit import (
+    JOINT_NAMES,
+    CoupledSystem,
+    ProjectionError,
+    StateError,
+    UnknownNameError,
+    export_urdf,
+)
+from toolkit.scene import Pose
+
+
+def independent_check(urdf_path, path: np.ndarray) -> tuple[float, float, float]:
+    """Worst grasp position/rotation error and limit excess, with plain Pinocchio on the URDF."""
+    model = pin.buildModelFromUrdf(str(urdf_path))
+    data = model.createData()
+    idx = [model.joints[model.getJointId(n)].idx_q for n in JOINT_NAMES]
+    fr, fh = model.getFrameId("grasp_robot"), model.getFrameId("grasp_human")
+    worst_p = worst_r = worst_lim = 0.0
+    for x in path:
+        q = np.zeros(model.nq)
+        q[idx] = x
+        pin.framesForwardKinematics(model, data, q)
+        err = pin.log6(data.oMf[fr].inverse() * data.oMf[fh])
+        worst_p = max(worst_p, float(np.linalg.norm(err.linear)))
+        worst_r = max(worst_r, float(np.linalg.norm(err.angular)))
+        worst_lim = max(
+            worst_lim,
+            float(np.max(model.lowerPositionLimit - q)),
+            float(np.max(q - model.upperPositionLimit)),
+        )
+    return worst_p, worst_r, worst_lim
+
+
+@pytest.mark.parametrize("scene", ["supine", "seated"])
+def test_plans_are_certified_at_every_waypoint(scene, request, tmp_path):
+    system = request.getfixturevalue(scene)
+    urdf = export_urdf(system.scene, tmp_path / "system.urdf")
+    start = system.rest_state()
+    solved = 0
+    for k in range(4):
+        goal = sample_goal(system, np.random.default_rng(2000 + k))
+        r = plan(system, start, goal, seed=k, time_limit_s=5.0)
+        if not r.success:
+            assert r.reason and len(r.path) == 0
+            continue
+        solved += 1
+        path = r.path
+        np.testing.assert_array_equal(path[0], start)
+        np.testing.assert_allclose(path[-1][6:], goal[6:], atol=1e-9)  # the goal's arm pose
+        assert np.abs(np.diff(path, axis=0)).max() <= system.scene.tolerances.max_step_rad + 1e-12
+        p, rot, lim = independent_check(urdf, path)
+        assert p <= 1e-3 and rot <= 1e-2 and lim <= 1e-9
+        assert r.max_contact_pos_error_m <= 1e-3
+        for x in path:  # every waypoint passes every validity test
+            assert system.validity.is_valid(x).valid
+    assert solved >= 3
+
+
+def test_same_seed_same_plan(supine):
+    start = supine.rest_state()
+    goal = sample_goal(supine, np.random.default_rng(7))
+    a = plan(supine, start, goal, seed=3)
+    b = plan(supine, start, goal, seed=3)
+    assert a.success == b.success
+    np.testing.assert_array_equal(a.path, b.path)
+
+
+def test_sample_goal_is_valid_clear_and_reproducible(seated):
+    g1 = sample_goal(seated, np.random.default_rng(11))
+    g2 = sample_goal(seated, np.random.default_rng(11))
+    np.testing.assert_array_equal(g1, g2)
+    assert seated.validity.is_valid(g1).valid
+    assert seated.model.human_clearance(g1) >= seated.scene.tolerances.goal_clearance_m
+
+
+def test_goal_branch_follows_the_start(supine):
+    start = supine.rest_state()
+    goal = sample_goal(supine, np.random.default_rng(5))
+    q_R = continue_robot(supine, start, goal[6:])
+    np.testing.assert_allclose(q_R, goal[:6], atol=1e-9)
+    alts = goal_alternatives(supine, start, goal)
+    np.testing.assert_array_equal(alts[0], goal)
+    for x in alts:
+        np.testing.assert_array_equal(x[6:], goal[6:])
+        assert supine.validity.is_valid(x).valid
+
+
+def test_state_goal_mode_reaches_the_goal_exactly(supine):
+    start = supine.rest_state()
+    goal = sample_goal(supine, np.random.default_rng(2001))
+    r = plan(supine, start, goal, seed=0, goal_mode="state")
+    if r.success:
+        np.testing.assert_allclose(r.path[-1], goal, atol=1e-9)
+
+
+def test_chart_step_bound_holds_with_coarse_options(supine):
+    start = supine.rest_state()
+    goal = sample_goal(supine, np.random.default_rng(2002))
+    r = plan(supine, start, goal, seed=1, options=CRRTConnectOptions(extend_step_rad=1.5))
+    if r.success:
+        assert np.abs(np.diff(r.path, axis=0)).max() <= 0.05 + 1e-12
+
+
+def test_certification_rejects_jumps_and_invalid_waypoints(supine):
+    start = supine.rest_state()
+    far = start.copy()
+    far[0] += 0.2
+    cert = certify_path(supine, np.array([start, far]))
+    assert not cert.ok and "waypoint 1" in cert.reason  # off the manifold
+    goal = sample_goal(supine, np.random.default_rng(2003))
+    cert = certify_path(supine, np.array([start, goal]))
+    assert not cert.ok and "step" in cert.reason
+
+
+def test_densify_inserts_projected_waypoints(supine):
+    start = supine.rest_state()
+    end = start.copy()
+    end[6:] += np.radians([5.0, 5.0, 0.0, 5.0])
+    end = supine.projector("analytic").project(end).x
+    dense = densify_path(np.array([start, end]), supine.projector("analytic"), 0.05)
+    assert dense is not None and len(dense) > 2
+    assert np.abs(np.diff(dense, axis=0)).max() <= 0.05
+    for x in dense:
+        assert supine.constraint.error(x).pos_m < 1e-9
+
+
+@pytest.mark.parametrize(
+    ("bad", "error"),
+    [
+        (np.zeros(9), StateError),
+        (np.full(10, np.nan), StateError),
+    ],
+)
+def test_bad_states_raise_typed_errors(supine, bad, error):
+    with pytest.raises(error):
+        plan(supine, bad, supine.rest_state())
+
+
+def test_out_of_limit_and_unprojectable_states(supine):
+    start = supine.rest_state()
+    out = start.copy()
+    out[6] = np.radians(200.0)  # shoulder flexion beyond its range of motion
+    with pytest.raises(StateError, match="human_shoulder_flexion"):
+        plan(supine, start, out)
+
+
+def test_off_manifold_start_is_projected(supine):
+    start = supine.rest_state()
+    nudged = start.copy()
+    nudged[:6] += 0.01  # off the manifold by about a centimetre
+    assert supine.validity.is_valid(nudged).reason == "contact_residual"
+    goal = sample_goal(supine, np.random.default_rng(2005))
+    r = plan(supine, nudged, goal, seed=0)
+    assert r.success
+    assert supine.constraint.error(r.path[0]).pos_m < 1e-9
+
+
+def test_unprojectable_start_raises_projection_error(supine):
+    far = dataclasses.replace(
+        supine.scene,
+        robot=dataclasses.replace(supine.scene.robot, base=Pose((3.0, 3.0, 0.5), (0.0, 0.0, 0.0))),
+        obstacles=tuple(o for o in supine.scene.obstacles if o.kind != "mount"),
+    )
+    system = CoupledSystem(far)
+    x = np.concatenate([np.zeros(6), far.human.rest_rad])
+    with pytest.raises(ProjectionError, match="unreachable"):
+        plan(system, x, x)
+
+
+def test_unknown_names(supine):
+    start = supine.rest_state()
+    with pytest.raises(UnknownNameError):
+        plan(supine, start, start, planner="nope")
+    with pytest.raises(UnknownNameError):
+        plan(supine, start, start, projector="nope")
+    with pytest.raises(UnknownNameError):
+        plan(supine, start, start, space="nope")
+
+
+def test_infeasible_query_fails_within_the_time_limit(supine):
+    start = supine.rest_state()
+    goal = sample_goal(supine, np.random.default_rng(2004))
+    r = plan(
+        supine,
+        start,
+        goal,
+        seed=0,
+        time_limit_s=0.05,
+        options=CRRTConnectOptions(try_direct=False, extend_step_rad=0.01),
+    )
+    assert r.planning_time_s < 1.0
+    if not r.success:
+        assert "time limit" in r.reason and r.path.shape == (0, 10)

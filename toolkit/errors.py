@@ -1,0 +1,67 @@
+"""The toolkit's error hierarchy: one root, subclasses that carry the failing context."""
+
+from __future__ import annotations
+
+
+class ToolkitError(Exception):
+    """Root of every error raised on purpose by Manip4Care+."""
+
+
+class SceneError(ToolkitError):
+    """A scene file is missing, malformed, or holds an impossible value.
+
+    Attributes:
+        key: Dotted path of the offending key (``"human.rom_deg.elbow_flexion"``), or ``""``.
+        source: Where the scene came from (a path or a built-in name).
+    """
+
+    def __init__(self, message: str, key: str = "", source: str = "") -> None:
+        self.key = key
+        self.source = source
+        where = f" [{source}]" if source else ""
+        prefix = f"{key}: " if key else ""
+        super().__init__(f"{prefix}{message}{where}")
+
+
+class StateError(ToolkitError):
+    """A state has the wrong shape, holds NaN/inf, or lies outside the joint limits.
+
+    Attributes:
+        name: What the state was (``"start"``, ``"goal"``, ``"x"``).
+    """
+
+    def __init__(self, message: str, name: str = "x") -> None:
+        self.name = name
+        super().__init__(f"{name}: {message}")
+
+
+class ProjectionError(ToolkitError):
+    """A state could not be projected onto the contact manifold.
+
+    Attributes:
+        reason: The projector's failure reason.
+    """
+
+    def __init__(self, message: str, reason: str = "") -> None:
+        self.reason = reason
+        super().__init__(message)
+
+
+class UnknownNameError(ToolkitError):
+    """A planner, space, projector or scene name is not known.
+
+    Attributes:
+        kind: What was looked up (``"planner"``).
+        name: The name asked for.
+        known: The names that would have worked.
+    """
+
+    def __init__(self, kind: str, name: str, known: tuple[str, ...]) -> None:
+        self.kind = kind
+        self.name = name
+        self.known = known
+        super().__init__(f"unknown {kind} {name!r}; known: {', '.join(known)}")
+
+
+class CheckpointError(ToolkitError):
+    """A learned-checker checkpoint is corrupt or does not match its use."""

@@ -1,0 +1,107 @@
+"""The paper's alternating "handshake" projector.
+
+robot FK -> human IK toward the robot-implied contact (damped least squares on the 4 arm joints,
+clipped to the range of motion, position weighted over orientation) -> human FK -> robot IK for the
+human-implied grasp pose -> repeat until the residual and the update are below tolerance. The robot
+IK step uses the UR5's closed form (branch nearest the current ``q_R``) where the original ran 50
+numerical iterations; the human IK is numerical, as in the original.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from toolkit.constraint import ContactConstraint
+from toolkit.model import CoupledModel
+from toolkit.projectors.base import ProjectionResult
+from toolkit.robot_ik import RobotIK
+
+
+class HandshakeProjector:
+    """Alternate human IK and robot IK until the grasp frames agree."""
+
+    name = "handshake"
+
+    def __init__(
+        self,
+        model: CoupledModel,
+        constraint: ContactConstraint,
+        ik: RobotIK,
+        tol_pos_m: float = 1e-6,
+        tol_rot_rad: float = 1e-6,
+        max_outer: int = 10,
+        human_ik_iterations: int = 50,
+        orientation_weight_m: float = 0.05,
+        damping: float = 1e-4,
+    ) -> None:
+        self.model = model
+        self.constraint = constraint
+        self.ik = ik
+        self.tol_pos_m = tol_pos_m
+        self.tol_rot_rad = tol_rot_rad
+        self.max_outer = max_outer
+        self.human_ik_iterations = human_ik_iterations
+        self._w = np.array([1.0, 1.0, 1.0, *(3 * [orientation_weight_m])])  # [1, m/rad]
+        self.damping = damping
+        self._h_cols = model.v_index[6:]
+
+    def human_ik(self, q_H: np.ndarray, T_target: pin.SE3, q_R: np.ndarray) -> np.ndarray:
+        """Arm angles whose grasp frame best matches ``T_target`` (weighted), within the ROM."""
+        m = self.model
+        lo, hi = m.x_lower[6:], m.x_upper[6:]
+        x = np.concatenate([q_R, q_H])
+        for _ in range(self.human_ik_iterations):
+            q = m.q_from_x(x)
+            pin.computeJointJacobians(m.model, m.data, q)
+            pin.updateFramePlacements(m.model, m.data)
+            T_h = m.data.oMf[m.frame_grasp_human]
+            M = T_h.actInv(T_target)
+            e = pin.log6(M).vector
+            if np.linalg.norm(e[:3]) < 0.1 * self.tol_pos_m and np.linalg.norm(e[3:]) < 1e-9:
+                break
+            J = pin.getFrameJacobian(m.model, m.data, m.frame_grasp_human, pin.LOCAL)[
+                :, self._h_cols
+            ]
+            Jw = self._w[:, None] * J
+            ew = self._w * e
+            dq = np.linalg.solve(Jw.T @ Jw + self.damping * np.eye(4), Jw.T @ ew)
+            new = np.clip(x[6:] + dq, lo, hi)
+            step = np.abs(new - x[6:]).max()
+            x[6:] = new
+            if step < 1e-10:
+                break
+        return x[6:].copy()
+
+    def project(self, x: np.ndarray) -> ProjectionResult:
+        m = self.model
+        cur = x.copy()
+        cur[6:] = np.clip(cur[6:], m.x_lower[6:], m.x_upper[6:])
+        reason = "not_converged"
+        for it in range(1, self.max_outer + 1):
+            T_r = m.transform_grasp_robot_to_world(cur)
+            q_H = self.human_ik(cur[6:], T_r, cur[:6])
+            hx = np.concatenate([cur[:6], q_H])
+            T_h = m.transform_grasp_human_to_world(hx).homogeneous
+            branches = self.ik.branches(T_h)
+            if branches.shape[0] == 0:
+                reason = "unreachable"
+                break
+            sol = self.ik.nearest(T_h, cur[:6], branches)
+            if sol is None:
+                reason = "robot_limits"
+                break
+            new = np.concatenate([sol.q, q_H])
+            update = np.abs(new - cur).max()
+            cur = new
+            err = self.constraint.error(cur)
+            if err.pos_m <= self.tol_pos_m and err.rot_rad <= self.tol_rot_rad and update < 1e-6:
+                return ProjectionResult(cur, True, it, err.pos_m, err.rot_rad)
+        else:
+            err = self.constraint.error(cur)
+            ok = err.pos_m <= self.tol_pos_m and err.rot_rad <= self.tol_rot_rad
+            return ProjectionResult(
+                cur, ok, self.max_outer, err.pos_m, err.rot_rad, "" if ok else reason
+            )
+        err = self.constraint.error(cur)
+        return ProjectionResult(cur, False, it, err.pos_m, err.rot_rad, reason)

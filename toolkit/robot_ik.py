@@ -1,0 +1,79 @@
+"""Closed-form inverse kinematics of the UR5 for a world pose of the ``grasp_robot`` frame.
+
+Wraps ``ur_analytic_ik`` (all 8 branches). Its base frame is Pinocchio's ``base_link`` turned by
+pi about z (tested against Pinocchio FK). Since the UR5's joints span +-2 pi, each branch is
+shifted by multiples of 2 pi to the angle nearest a seed, so that paths never jump by a full turn.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+import ur_analytic_ik
+
+from toolkit.model import GRASP_ROBOT_FRAME, CoupledModel
+
+TWO_PI = 2.0 * np.pi
+_UR_BASE_TO_PIN_BASE = np.diag([-1.0, -1.0, 1.0, 1.0])  # rotation by pi about z
+
+
+@dataclass(frozen=True)
+class RobotIKSolution:
+    """The branch nearest a seed: joint angles (6) [rad] and its distance to the seed (max-abs)."""
+
+    q: np.ndarray
+    distance_rad: float
+
+
+class RobotIK:
+    """All UR5 inverse-kinematics branches for a ``grasp_robot`` pose in the world."""
+
+    def __init__(self, model: CoupledModel) -> None:
+        q0 = model.q_from_x(np.zeros(10))
+        pin.framesForwardKinematics(model.model, model.data, q0)
+        T_world_base = model.data.oMf[model.model.getFrameId("base_link")].homogeneous
+        T_world_tool = model.data.oMf[model.frame_tool].homogeneous
+        T_world_grasp = model.data.oMf[model.model.getFrameId(GRASP_ROBOT_FRAME)].homogeneous
+        self._T_base_world = np.linalg.inv(T_world_base)
+        self._T_grasp_tool = np.linalg.inv(T_world_grasp) @ T_world_tool
+        self.lower = model.x_lower[:6].copy()
+        self.upper = model.x_upper[:6].copy()
+
+    def branches(self, T_world_grasp: np.ndarray) -> np.ndarray:
+        """All branches (k, 6) [rad], angles in (-pi, pi]; k = 0 when the pose is out of reach."""
+        T_base_tool = self._T_base_world @ T_world_grasp @ self._T_grasp_tool
+        sols = ur_analytic_ik.ur5.inverse_kinematics(
+            np.ascontiguousarray(_UR_BASE_TO_PIN_BASE @ T_base_tool)
+        )
+        if not sols:
+            return np.empty((0, 6))
+        out = np.asarray(sols, dtype=float).reshape(-1, 6)
+        return out[np.all(np.isfinite(out), axis=1)]
+
+    def unwrap_to_seed(self, branches: np.ndarray, seed: np.ndarray) -> np.ndarray:
+        """Shift each angle by multiples of 2 pi toward ``seed``, staying within the limits."""
+        q = branches + TWO_PI * np.round((seed - branches) / TWO_PI)
+        q = np.where(q > self.upper, q - TWO_PI, q)
+        q = np.where(q < self.lower, q + TWO_PI, q)
+        return q
+
+    def nearest(
+        self, T_world_grasp: np.ndarray, seed: np.ndarray, branches: np.ndarray | None = None
+    ) -> RobotIKSolution | None:
+        """The in-limit branch nearest ``seed`` (max-abs joint distance), or None if none exists.
+
+        ``branches`` may pass the result of `branches` for this pose, to avoid solving twice.
+        """
+        b = self.branches(T_world_grasp) if branches is None else branches
+        if b.shape[0] == 0:
+            return None
+        q = self.unwrap_to_seed(b, seed)
+        ok = np.all((q >= self.lower) & (q <= self.upper), axis=1)
+        if not ok.any():
+            return None
+        q = q[ok]
+        d = np.abs(q - seed).max(axis=1)
+        k = int(np.argmin(d))
+        return RobotIKSolution(q[k].copy(), float(d[k]))

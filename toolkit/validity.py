@@ -1,0 +1,106 @@
+"""State validity: robot limits, range of motion, contact residual, collisions, and why."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from toolkit.constraint import ContactConstraint
+from toolkit.model import JOINT_NAMES, CoupledModel
+from toolkit.scene import Tolerances
+
+REASONS: tuple[str, ...] = ("ok", "robot_limits", "human_rom", "contact_residual", "collision")
+
+
+@dataclass(frozen=True)
+class ValidityResult:
+    """Whether a state is valid and, if not, why.
+
+    Attributes:
+        valid: True when every test passed.
+        reason: One of `REASONS` (the first failing test).
+        detail: Human-readable context: the joint, the residual or the colliding pair.
+        contact_pos_m: Contact position error [m] (NaN if a limit test failed first).
+        contact_rot_rad: Contact orientation error [rad] (NaN if a limit test failed first).
+    """
+
+    valid: bool
+    reason: str
+    detail: str = ""
+    contact_pos_m: float = float("nan")
+    contact_rot_rad: float = float("nan")
+
+    def __bool__(self) -> bool:
+        return self.valid
+
+
+class ValidityChecker:
+    """Checks states against limits, range of motion, contact tolerance and collisions."""
+
+    def __init__(
+        self, model: CoupledModel, constraint: ContactConstraint, tolerances: Tolerances
+    ) -> None:
+        self.model = model
+        self.constraint = constraint
+        self.tolerances = tolerances
+
+    def within_limits(self, x: np.ndarray) -> ValidityResult | None:
+        """A failing result if a joint is outside its limits, else None."""
+        m = self.model
+        bad = np.flatnonzero((x < m.x_lower) | (x > m.x_upper))
+        if bad.size == 0:
+            return None
+        i = int(bad[0])
+        reason = "robot_limits" if i < 6 else "human_rom"
+        return ValidityResult(
+            False,
+            reason,
+            f"{JOINT_NAMES[i]} = {x[i]:.4f} rad outside [{m.x_lower[i]:.4f}, {m.x_upper[i]:.4f}]",
+        )
+
+    def is_valid(self, x: np.ndarray) -> ValidityResult:
+        """Run every test on ``x`` (shape (10,), finite; see `CoupledModel.check_state`)."""
+        limits = self.within_limits(x)
+        if limits is not None:
+            return limits
+        err = self.constraint.error(x)
+        tol = self.tolerances
+        if err.pos_m > tol.contact_pos_m or err.rot_rad > tol.contact_rot_rad:
+            return ValidityResult(
+                False,
+                "contact_residual",
+                f"{err.pos_m:.2e} m, {err.rot_rad:.2e} rad",
+                err.pos_m,
+                err.rot_rad,
+            )
+        pair = self.model.first_collision(x)
+        if pair is not None:
+            return ValidityResult(False, "collision", str(pair), err.pos_m, err.rot_rad)
+        return ValidityResult(True, "ok", "", err.pos_m, err.rot_rad)
+
+
+class MemoizedValidity:
+    """`ValidityChecker.is_valid` remembered per exact state (bit-for-bit), for one query.
+
+    A planner checks each waypoint as it creates it and the certification checks the final path
+    again; the same deterministic test on the same bits need not run twice. Any state that differs
+    in a single bit (a shifted or re-projected waypoint) is checked afresh.
+    """
+
+    def __init__(self, checker: ValidityChecker, max_entries: int = 200_000) -> None:
+        self.checker = checker
+        self.max_entries = max_entries
+        self._memo: dict[bytes, ValidityResult] = {}
+        self.hits = 0
+
+    def is_valid(self, x: np.ndarray) -> ValidityResult:
+        key = np.ascontiguousarray(x, dtype=float).tobytes()
+        found = self._memo.get(key)
+        if found is not None:
+            self.hits += 1
+            return found
+        result = self.checker.is_valid(x)
+        if len(self._memo) < self.max_entries:
+            self._memo[key] = result
+        return result
