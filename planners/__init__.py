@@ -1,7 +1,7 @@
 """Planners on the contact manifold: Constraint-RRTConnect (ours and OMPL's)."""
 
 from planners.crrtc import CRRTConnect, CRRTConnectOptions, SearchResult
-from planners.goals import continue_robot, sample_goal, start_state
+from planners.goals import sample_goal, start_state
 from planners.plan import GOAL_MODES, goal_alternatives, plan, planner_names
 from planners.result import Certification, PlanResult, certify_path, densify_path
 
@@ -13,7 +13,6 @@ __all__ = [
     "PlanResult",
     "SearchResult",
     "certify_path",
-    "continue_robot",
     "densify_path",
     "goal_alternatives",
     "plan",

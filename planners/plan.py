@@ -10,6 +10,7 @@ import numpy as np
 from planners.crrtc import CRRTConnect, CRRTConnectOptions, SearchResult
 from planners.result import PlanResult, certify_path, densify_path
 from toolkit import CoupledSystem, ProjectionError, StateError, UnknownNameError
+from toolkit.robot_ik import branch_flags
 from toolkit.validity import MemoizedValidity
 
 OWN_PLANNERS: tuple[str, ...] = ("crrtc",)
@@ -49,25 +50,33 @@ def prepare_state(system: CoupledSystem, x: object, name: str, projector_name: s
 
 
 def goal_alternatives(
-    system: CoupledSystem, start: np.ndarray, goal: np.ndarray
+    system: CoupledSystem, start: np.ndarray, goal: np.ndarray, goal_mode: str = "arm"
 ) -> list[np.ndarray]:
-    """The goal, then every other valid robot configuration holding the goal's arm pose.
+    """Goal states the search may end at, on the start's inverse-kinematics branch.
 
-    Each inverse-kinematics branch is taken at the joint angles (multiples of 2 pi apart) nearest
-    the goal's and nearest the start's robot angles; duplicates and invalid states are dropped.
+    A continuous path keeps the robot's configuration flags (shoulder, elbow, wrist) unless it
+    passes a singularity, so only goals with the start's flags are reachable. ``state`` mode: the
+    goal itself, if it has them. ``arm`` mode: the goal's arm pose held on the start's branch, at
+    the robot angles nearest the goal's and nearest the start's (whole turns apart). Invalid
+    states are dropped; the list may be empty.
     """
+    same = bool(np.all(branch_flags(goal[:6]) == branch_flags(start[:6])))
+    if goal_mode == "state":
+        return [goal] if same else []
+    out = [goal] if same else []
     T = system.model.transform_grasp_human_to_world(goal).homogeneous
-    branches = system.ik.branches(T)
-    out = [goal]
     for ref in (goal[:6], start[:6]):
-        for q_R in system.ik.unwrap_to_seed(branches, ref):
-            if np.any(q_R < system.ik.lower) or np.any(q_R > system.ik.upper):
-                continue
-            x = np.concatenate([q_R, goal[6:]])
-            if any(np.abs(x - y).max() < 1e-6 for y in out):
-                continue
-            if system.validity.is_valid(x):
-                out.append(x)
+        q_R = system.ik.same_branch(T, start[:6])
+        if q_R is None:
+            continue
+        q_R = system.ik.unwrap_to_seed(q_R[None], ref)[0]
+        if np.any(q_R < system.ik.lower) or np.any(q_R > system.ik.upper):
+            continue
+        x = np.concatenate([q_R, goal[6:]])
+        if any(np.abs(x - y).max() < 1e-6 for y in out):
+            continue
+        if system.validity.is_valid(x):
+            out.append(x)
     return out
 
 
@@ -111,8 +120,20 @@ def plan(
         raise UnknownNameError("goal mode", goal_mode, GOAL_MODES)
     rng = np.random.default_rng(seed)
     t0 = time.perf_counter()
-    goals = [x1] if goal_mode == "state" else goal_alternatives(system, x0, x1)
+    goals = goal_alternatives(system, x0, x1, goal_mode)
     memo = MemoizedValidity(system.validity)
+    if not goals:
+        reason = (
+            "the goal is on another inverse-kinematics branch than the start: reaching it "
+            "needs a path through a robot singularity"
+        )
+        if goal_mode == "arm":
+            reason = (
+                "the robot cannot hold the goal's arm pose on the start's inverse-kinematics "
+                "branch without collision or leaving its limits"
+            )
+        search = SearchResult(False, np.empty((0, 10)), reason, (), 0, 0, 0)
+        return finish(system, search, time.perf_counter(), planner, space or "", projector, seed)
     if planner == "crrtc":
         space = space or "chart"
         if space not in OWN_SPACES:

@@ -11,7 +11,6 @@ import pytest
 from planners import (
     CRRTConnectOptions,
     certify_path,
-    continue_robot,
     densify_path,
     goal_alternatives,
     plan,
@@ -25,6 +24,7 @@ from toolkit import (
     UnknownNameError,
     export_urdf,
 )
+from toolkit.robot_ik import branch_flags
 from toolkit.scene import Pose
 
 
@@ -95,8 +95,7 @@ def test_sample_goal_is_valid_clear_and_reproducible(seated):
 def test_goal_branch_follows_the_start(supine):
     start = supine.rest_state()
     goal = sample_goal(supine, np.random.default_rng(5))
-    q_R = continue_robot(supine, start, goal[6:])
-    np.testing.assert_allclose(q_R, goal[:6], atol=1e-9)
+    np.testing.assert_array_equal(branch_flags(goal[:6]), branch_flags(start[:6]))
     alts = goal_alternatives(supine, start, goal)
     np.testing.assert_array_equal(alts[0], goal)
     for x in alts:

@@ -16,7 +16,26 @@ import ur_analytic_ik
 from toolkit.model import GRASP_ROBOT_FRAME, CoupledModel
 
 TWO_PI = 2.0 * np.pi
+UR5_A2_M = -0.425  # DH link length of the upper arm [m]
+UR5_A3_M = -0.39225  # DH link length of the forearm [m]
+UR5_D5_M = 0.09465  # DH offset of the second wrist joint [m]
 _UR_BASE_TO_PIN_BASE = np.diag([-1.0, -1.0, 1.0, 1.0])  # rotation by pi about z
+
+
+def branch_flags(q_R: np.ndarray) -> np.ndarray:
+    """Configuration flags (shoulder, elbow, wrist) in {-1, 0, +1} of robot angles (..., 6).
+
+    The 8 inverse-kinematics branches of a pose have 8 distinct flag triples; along a continuous
+    path the flags change only through a singular configuration (a flag of 0): shoulder over the
+    base axis, arm stretched (elbow at 0), or wrist axes aligned (``sin q5 = 0``).
+    """
+    q = np.asarray(q_R, dtype=float)
+    q23 = q[..., 1] + q[..., 2]
+    # horizontal reach of the second wrist joint along the arm's plane: its sign is the shoulder
+    reach = (
+        UR5_A2_M * np.cos(q[..., 1]) + UR5_A3_M * np.cos(q23) + UR5_D5_M * np.sin(q23 + q[..., 3])
+    )
+    return np.stack([np.sign(reach), np.sign(q[..., 2]), np.sign(np.sin(q[..., 4]))], axis=-1)
 
 
 @dataclass(frozen=True)
@@ -57,6 +76,20 @@ class RobotIK:
         q = branches + TWO_PI * np.round((seed - branches) / TWO_PI)
         q = np.where(q > self.upper, q - TWO_PI, q)
         q = np.where(q < self.lower, q + TWO_PI, q)
+        return q
+
+    def same_branch(self, T_world_grasp: np.ndarray, reference: np.ndarray) -> np.ndarray | None:
+        """The branch with the configuration flags of ``reference``, unwrapped to the angles
+        nearest it; None if that branch does not reach the pose or leaves the limits."""
+        b = self.branches(T_world_grasp)
+        if b.shape[0] == 0:
+            return None
+        match = np.all(branch_flags(b) == branch_flags(reference), axis=1)
+        if not match.any():
+            return None
+        q = self.unwrap_to_seed(b[match][:1], reference)[0]
+        if np.any(q < self.lower) or np.any(q > self.upper):
+            return None
         return q
 
     def nearest(
