@@ -69,21 +69,36 @@ def test_supine_values(supine_text: str) -> None:
         ('name = "supine"\n', "", "name"),  # missing at the root
         ("contact_pos_m = 1e-3\n", "", "tolerances.contact_pos_m"),
         ('name = "supine"\n', 'name = "supine"\ncolour = "blue"\n', "colour"),  # unknown
-        ("gripper_radius_m = 0.035\n", "gripper_radius_m = 0.035\nmass_kg = 3.0\n",
-         "robot.mass_kg"),
+        (
+            "gripper_radius_m = 0.035\n",
+            "gripper_radius_m = 0.035\nmass_kg = 3.0\n",
+            "robot.mass_kg",
+        ),
         ("forearm_length_m = 0.207", "forearm_length_m = -0.207", "human.forearm_length_m"),
-        ("elbow_flexion = [0.0, 150.0]", "elbow_flexion = [150.0, 150.0]",
-         "human.rom_deg.elbow_flexion"),
-        ("elbow_flexion = [0.0, 150.0]", "elbow_flexion = [150.0, 0.0]",
-         "human.rom_deg.elbow_flexion"),
-        ("rest_deg = [0.0, 20.0, 0.0, 60.0]", "rest_deg = [0.0, 20.0, 0.0, 160.0]",
-         "human.rest_deg"),
+        (
+            "elbow_flexion = [0.0, 150.0]",
+            "elbow_flexion = [150.0, 150.0]",
+            "human.rom_deg.elbow_flexion",
+        ),
+        (
+            "elbow_flexion = [0.0, 150.0]",
+            "elbow_flexion = [150.0, 0.0]",
+            "human.rom_deg.elbow_flexion",
+        ),
+        (
+            "rest_deg = [0.0, 20.0, 0.0, 60.0]",
+            "rest_deg = [0.0, 20.0, 0.0, 160.0]",
+            "human.rest_deg",
+        ),
         ('name = "head"', 'name = "bed"', "obstacles"),  # duplicate obstacle names
         ('"furniture"\nshape = "box"', '"furniture"\nshape = "cone"', "obstacles[0].shape"),
         ('kind = "furniture"', 'kind = "sofa"', "obstacles[0].kind"),
         ("gripper_length_m = 0.15", 'gripper_length_m = "long"', "robot.gripper_length_m"),
-        ("base_xyz_m = [-0.25, 0.75, 0.50]", 'base_xyz_m = [-0.25, "far", 0.50]',
-         "robot.base_xyz_m"),
+        (
+            "base_xyz_m = [-0.25, 0.75, 0.50]",
+            'base_xyz_m = [-0.25, "far", 0.50]',
+            "robot.base_xyz_m",
+        ),
         ("base_xyz_m = [-0.25, 0.75, 0.50]", "base_xyz_m = [-0.25, 0.75]", "robot.base_xyz_m"),
         ("contact_pos_m = 1e-3", "contact_pos_m = true", "tolerances.contact_pos_m"),
     ],
@@ -99,8 +114,12 @@ def test_parse_errors_name_the_key(supine_text: str, old: str, new: str, key: st
     [
         ("base_xyz_m =", "base_xyz_mm =", "robot.base_xyz_mm", "base_xyz_m"),
         ("rest_deg =", "rest_rad =", "human.rest_rad", "rest_deg"),
-        ("gripper_length_m =", "gripper_length_cm =", "robot.gripper_length_cm",
-         "gripper_length_m"),
+        (
+            "gripper_length_m =",
+            "gripper_length_cm =",
+            "robot.gripper_length_cm",
+            "gripper_length_m",
+        ),
     ],
 )
 def test_wrong_unit_suffix_hints_expected_key(
@@ -152,12 +171,21 @@ def test_reduced_range_applied(supine_text: str) -> None:
     ("old", "new", "key"),
     [
         # elbow_flexion [0, 150]: 75 deg off each end leaves nothing
-        ("shoulder_external_rotation = 10.0", "elbow_flexion = 75.0",
-         "human.reduced_range.take_off_each_end_deg.elbow_flexion"),
-        ("shoulder_external_rotation = 10.0", "elbow_flexion = -5.0",
-         "human.reduced_range.take_off_each_end_deg.elbow_flexion"),
-        ("shoulder_external_rotation = 10.0", "wrist_flexion = 5.0",
-         "human.reduced_range.take_off_each_end_deg.wrist_flexion"),
+        (
+            "shoulder_external_rotation = 10.0",
+            "elbow_flexion = 75.0",
+            "human.reduced_range.take_off_each_end_deg.elbow_flexion",
+        ),
+        (
+            "shoulder_external_rotation = 10.0",
+            "elbow_flexion = -5.0",
+            "human.reduced_range.take_off_each_end_deg.elbow_flexion",
+        ),
+        (
+            "shoulder_external_rotation = 10.0",
+            "wrist_flexion = 5.0",
+            "human.reduced_range.take_off_each_end_deg.wrist_flexion",
+        ),
         # abduction [-30, 180] minus 60 each end is [30, 120]: the rest (20) falls outside
         ("shoulder_abduction = 20.0", "shoulder_abduction = 60.0", "human.rest_deg"),
         ('group = "frozen_shoulder"\n', "", "human.reduced_range.group"),

@@ -12,5 +12,5 @@
   <joint name="human_shoulder_external_rotation" type="revolute"><parent link="human_shoulder_abduction_link"/><child link="human_upper_arm"/><origin xyz="0.0 0.0 0.0" rpy="0.0 -0.0 0.0"/><axis xyz="0.0 0.0 -1.0"/><limit lower="-1.2217304763960306" upper="1.5707963267948966" effort="100" velocity="3.0"/></joint>
   <joint name="human_elbow_flexion" type="revolute"><parent link="human_upper_arm"/><child link="human_forearm"/><origin xyz="0.0 0.0 -0.22" rpy="0.0 -0.0 0.0"/><axis xyz="0.0 -1.0 0.0"/><limit lower="0.0" upper="2.6179938779914944" effort="100" velocity="3.0"/></joint>
   <link name="grasp_human"><inertial><mass value="0.001"/><origin xyz="0 0 0"/><inertia ixx="1e-6" ixy="0" ixz="0" iyy="1e-6" iyz="0" izz="1e-6"/></inertial></link>
-  <joint name="grasp_human_joint" type="fixed"><parent link="human_forearm"/><child link="grasp_human"/><origin xyz="0.0 0.0 -0.12" rpy="0.0 1.5707963267948966 1.2246467991473532e-16"/></joint>
+  <joint name="grasp_human_joint" type="fixed"><parent link="human_forearm"/><child link="grasp_human"/><origin xyz="0.0 0.0 -0.12" rpy="0.0 1.5707963267948966 -3.141592653589793"/></joint>
 </robot>
