@@ -1,4 +1,4 @@
-"""The ``m4c`` command line: ``plan`` and ``export-urdf``.
+"""The ``m4c`` command line: ``plan``, ``export-urdf``, ``dataset`` and ``train``.
 
 Errors a user can fix (bad scene, bad state, unknown name) print one line and exit with code 2;
 a query that is well-formed but not solved prints its result and exits with code 1.
@@ -10,6 +10,7 @@ import argparse
 import json
 import math
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -50,6 +51,41 @@ def _add_plan(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--time-limit", type=float, default=10.0, help="search time limit [s]")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout, only")
     p.add_argument("-o", "--output", help="also write the JSON result to this file")
+    p.add_argument("--checker", help="learned-checker checkpoint (from m4c train)")
+    p.add_argument("--checker-mode", default=None, help="off|filter|learned|bias "
+                   "(default: filter with --checker, else off)")
+    p.add_argument("--threshold", default="f1", help="f1, recall, or a probability in [0, 1]")
+
+
+def _add_dataset(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("dataset", help="generate a labelled dataset for the learned checker")
+    p.add_argument("--scene", default="supine", help="supine, seated, or a scene TOML path")
+    p.add_argument("--positives", type=int, default=5000)
+    p.add_argument("--negatives", type=int, default=25000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=2, help="processes")
+    p.add_argument("-o", "--output", required=True, help=".npz file to write")
+    p.add_argument("--json", action="store_true", help="print a JSON summary on stdout, only")
+
+
+def _add_train(sub: argparse._SubParsersAction) -> None:
+    from learn.train import TrainConfig
+
+    d = TrainConfig()
+    p = sub.add_parser("train", help="train the learned checker on one or more datasets")
+    p.add_argument("--data", nargs="+", required=True, help="dataset .npz file(s)")
+    p.add_argument("-o", "--output", required=True, help="checkpoint file to write")
+    p.add_argument("--epochs", type=int, default=d.epochs)
+    p.add_argument("--batch-size", type=int, default=d.batch_size)
+    p.add_argument("--lr", type=float, default=d.lr)
+    p.add_argument("--weight-decay", type=float, default=d.weight_decay)
+    p.add_argument("--pos-weight", type=float, default=None, help="default: negatives/positives")
+    p.add_argument("--recall-target", type=float, default=d.recall_target)
+    p.add_argument("--features", default=d.features, help="joints (the paper) or contact")
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--roc", help="also write the ROC curve to this PNG")
+    p.add_argument("--metrics", help="also write the metrics to this JSON file")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout, only")
 
 
 def _add_export(sub: argparse._SubParsersAction) -> None:
@@ -63,6 +99,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     _add_plan(sub)
     _add_export(sub)
+    _add_dataset(sub)
+    _add_train(sub)
     return parser
 
 
@@ -84,6 +122,7 @@ def _summary(out: dict) -> str:
 
 
 def run_plan(args: argparse.Namespace) -> int:
+    from planners.crrtc import CRRTConnectOptions
     from planners.goals import sample_goal
     from planners.plan import plan
 
@@ -99,6 +138,13 @@ def run_plan(args: argparse.Namespace) -> int:
         raise StateError(
             f"must be a positive number of seconds, got {args.time_limit}", "--time-limit"
         )
+    checker, mode = None, args.checker_mode or ("filter" if args.checker else "off")
+    if args.checker:
+        from learn.checker import LearnedChecker
+
+        checker = LearnedChecker(args.checker, args.threshold, scene=system.scene.name)
+    elif mode != "off":
+        raise StateError(f"checker mode {mode!r} needs --checker CHECKPOINT", "--checker-mode")
     result = plan(
         system,
         start,
@@ -109,6 +155,8 @@ def run_plan(args: argparse.Namespace) -> int:
         time_limit_s=args.time_limit,
         seed=args.seed,
         goal_mode=args.goal_mode,
+        options=CRRTConnectOptions(checker_mode=mode),
+        checker=checker,
     )
     out = result.to_json()
     if args.output:
@@ -128,11 +176,67 @@ def run_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_dataset(args: argparse.Namespace) -> int:
+    from learn.dataset import DatasetConfig, generate_dataset
+
+    config = DatasetConfig(positives=args.positives, negatives=args.negatives,
+                           workers=args.workers)
+    t0 = time.perf_counter()
+    data = generate_dataset(load_scene(args.scene), config, seed=args.seed, progress=True)
+    elapsed = time.perf_counter() - t0
+    path = data.save(args.output)
+    summary = {"output": str(path), "samples": len(data), "valid": int(data.valid.sum()),
+               "sources": {s: int((data.source == s).sum()) for s in np.unique(data.source)},
+               "projection_stats": {k: v for k, v in data.stats.items() if k != "config"},
+               "time_s": elapsed, "scene": data.scene, "seed": data.seed}
+    if args.json:
+        sys.stdout.write(json.dumps(summary) + "\n")
+    else:
+        print(f"wrote {path}: {len(data)} states ({summary['valid']} valid) in {elapsed:.1f} s")
+        for name, st in summary["projection_stats"].items():
+            print(f"  {name}: {st['attempts']} attempts, {st['state_invalid']} state-invalid, "
+                  f"{st['not_converged']} not converged")
+    return 0
+
+
+def run_train(args: argparse.Namespace) -> int:
+    from learn.dataset import Dataset
+    from learn.train import TrainConfig, format_metrics, plot_roc, save_checkpoint, train
+
+    data = Dataset.concatenate([Dataset.load(p) for p in args.data])
+    config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
+                         weight_decay=args.weight_decay, pos_weight=args.pos_weight,
+                         recall_target=args.recall_target, features=args.features,
+                         seed=args.seed)
+    result = train(data, config, progress=True)
+    save_checkpoint(result, args.output)
+    out = {"checkpoint": args.output, "train_time_s": result.train_time_s,
+           "auroc": result.metrics["auroc"], "threshold_f1": result.thresholds["f1"],
+           "threshold_recall": result.thresholds["recall"],
+           **{k: result.metrics["f1"][k] for k in ("accuracy", "precision", "recall", "fpr")},
+           "per_source": result.metrics["f1"]["per_source"], "metrics": result.metrics,
+           "final_loss": result.loss_history[-1], "dataset_sha256": result.dataset_sha256}
+    if args.metrics:
+        Path(args.metrics).write_text(json.dumps(out, indent=2), encoding="utf-8")
+    if args.roc:
+        plot_roc(result, args.roc)
+    if args.json:
+        sys.stdout.write(json.dumps(out) + "\n")
+    else:
+        print(format_metrics(result.metrics))
+        print(f"trained in {result.train_time_s:.1f} s; checkpoint written to {args.output}")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         if args.command == "plan":
             return run_plan(args)
+        if args.command == "dataset":
+            return run_dataset(args)
+        if args.command == "train":
+            return run_train(args)
         return run_export(args)
     except (ToolkitError, ValueError) as exc:
         print(f"m4c: error: {exc}", file=sys.stderr)

@@ -1,3 +1,41 @@
-"""Learned constraint checking (dataset, MLP, calibration, planner modes): see issue 4."""
+"""Learned constraint checking: dataset, MLP, training and calibration, planner-facing checker."""
 
-__all__: list[str] = []
+from learn.checker import THRESHOLD_NAMES, LearnedChecker, resolve_threshold
+from learn.dataset import SOURCES, Dataset, DatasetConfig, generate_dataset
+from learn.metrics import auroc, per_source, rates, recall_threshold, sweep_f1_threshold
+from learn.model import FEATURES, RESIDUAL_TARGETS, CheckerNet, NetConfig
+from learn.train import (
+    Checkpoint,
+    TrainConfig,
+    TrainResult,
+    format_metrics,
+    load_checkpoint,
+    save_checkpoint,
+    train,
+)
+
+__all__ = [
+    "FEATURES",
+    "RESIDUAL_TARGETS",
+    "SOURCES",
+    "THRESHOLD_NAMES",
+    "CheckerNet",
+    "Checkpoint",
+    "Dataset",
+    "DatasetConfig",
+    "LearnedChecker",
+    "NetConfig",
+    "TrainConfig",
+    "TrainResult",
+    "auroc",
+    "format_metrics",
+    "generate_dataset",
+    "load_checkpoint",
+    "per_source",
+    "rates",
+    "recall_threshold",
+    "resolve_threshold",
+    "save_checkpoint",
+    "sweep_f1_threshold",
+    "train",
+]

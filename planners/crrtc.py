@@ -21,7 +21,8 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -32,6 +33,17 @@ from toolkit.validity import MemoizedValidity, ValidityChecker
 TWO_PI = 2.0 * np.pi
 STEER_NAMES: tuple[str, ...] = ("chart", "joint")
 SAMPLER_NAMES: tuple[str, ...] = ("human", "robot")
+CHECKER_MODES: tuple[str, ...] = ("bias", "filter", "learned", "off")
+
+
+class StateChecker(Protocol):
+    """A learned validity model as the planner sees it (implemented in ``learn``)."""
+
+    threshold: float
+
+    def probability(self, x: np.ndarray) -> np.ndarray:
+        """Predicted probability (N,) that each state of ``x`` (N, 10) is valid."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -47,6 +59,14 @@ class CRRTConnectOptions:
         try_direct: First try to connect start and goal directly.
         root_bias: Probability of sampling near a root of the other tree instead of uniformly.
         root_bias_sigma_rad: Standard deviation of that sample around the root [rad].
+        checker_mode: How a learned checker takes part (`CHECKER_MODES`): ``off``; ``filter``
+            (each sample is projected and analytically validated as always, and the checker may
+            only reject it); ``learned`` (the checker replaces the analytical validity test while
+            searching: samples are projected, then accepted by the checker, and edges are
+            checked by the checker in one batch; the analytical check still certifies the
+            returned path); ``bias`` (project ``bias_candidates`` samples and extend toward the
+            one the checker rates most likely valid, rejecting none).
+        bias_candidates: Candidates per extension in ``bias`` mode.
     """
 
     steer: str = "chart"
@@ -57,10 +77,14 @@ class CRRTConnectOptions:
     try_direct: bool = True
     root_bias: float = 0.0
     root_bias_sigma_rad: float = 0.3
+    checker_mode: str = "off"
+    bias_candidates: int = 5
 
     def __post_init__(self) -> None:
         if self.steer not in STEER_NAMES:
             raise UnknownNameError("steering", self.steer, STEER_NAMES)
+        if self.checker_mode not in CHECKER_MODES:
+            raise UnknownNameError("checker mode", self.checker_mode, CHECKER_MODES)
         if self.sampler not in SAMPLER_NAMES:
             raise UnknownNameError("sampler", self.sampler, SAMPLER_NAMES)
         if not 0.0 < self.waypoint_step_rad <= 0.5 or self.extend_step_rad <= 0.0:
@@ -78,6 +102,7 @@ class SearchResult:
     projection_calls: int
     projection_successes: int
     iterations: int
+    stats: dict[str, float] = field(default_factory=dict)
 
 
 class _Tree:
@@ -134,8 +159,10 @@ class CRRTConnect:
         projector: Projector,
         options: CRRTConnectOptions | None = None,
         validity: ValidityChecker | MemoizedValidity | None = None,
+        checker: StateChecker | None = None,
     ) -> None:
         self.system = system
+        self.checker = checker
         self.validity = system.validity if validity is None else validity
         self.options = options if options is not None else CRRTConnectOptions()
         self.projector = projector
@@ -145,6 +172,9 @@ class CRRTConnect:
         self.projection_calls = 0
         self.projection_successes = 0
         self.allow_wrap = True
+        if self.options.checker_mode != "off" and checker is None:
+            raise ValueError(f"checker mode {self.options.checker_mode!r} needs a checker")
+        self.checker_stats: dict[str, float] = {}
 
     # -- waypoint generation ------------------------------------------------------------------
     def _valid(self, x: np.ndarray) -> bool:
@@ -168,6 +198,7 @@ class CRRTConnect:
         shorter, and the next step is sized from the last one's robot-to-arm motion ratio.
         """
         h = self.options.waypoint_step_rad
+        learned = self.options.checker_mode == "learned"
         d = target[6:] - start[6:]
         dist = float(np.abs(d).max())
         if dist == 0.0:
@@ -194,13 +225,74 @@ class CRRTConnect:
                 dt = max(dt_min, dt * 0.8 * h / move)
                 continue
             x = np.concatenate([q_R, q_H])
-            if not self._valid(x):
+            if not learned and not self._valid(x):
                 break
             out.append(x)
             cur = x
             t = t_try
             dt = min(dt_max, 2.0 * dt, dt * 0.9 * h / max(move, 1e-12))
+        if learned and out:  # the checker judges the whole edge in one batch
+            ok = self._accepts(np.array(out))
+            out = out[: int(np.argmin(ok)) if not ok.all() else len(out)]
         return out
+
+    def _accepts(self, x: np.ndarray) -> np.ndarray:
+        assert self.checker is not None
+        self._count("checker_states", len(x))
+        return self.checker.probability(x) >= self.checker.threshold
+
+    def _count(self, key: str, n: float = 1) -> None:
+        self.checker_stats[key] = self.checker_stats.get(key, 0) + n
+
+    def _checked_target(self, target: np.ndarray, near: np.ndarray,
+                        rng: np.random.Generator) -> np.ndarray | None:
+        """The sample after the checker mode's treatment, or None when it is rejected."""
+        mode = self.options.checker_mode
+        if mode == "off":
+            return target
+        if mode == "bias":
+            cands = [target] + [self._sample(rng, near) for _ in range(self.options.bias_candidates - 1)]
+            projected = [p for c in cands if c is not None
+                         and (p := self._project_sample(c, near)) is not None]
+            if not projected:
+                return None
+            probs = self.checker.probability(np.array(projected))  # type: ignore[union-attr]
+            self._count("checker_states", len(projected))
+            return projected[int(np.argmax(probs))]
+        projected = self._project_sample(target, near)
+        if projected is None:
+            return None  # projection stays mandatory: the checker never sees what it rejected
+        if mode == "filter":
+            if not self._valid(projected):
+                self._count("analytic_rejected")
+                return None
+            self._count("offered")
+            if not self._accepts(projected[None])[0]:
+                self._count("checker_rejected")
+                return None
+            self._count("checker_accepted")
+            return projected
+        self._count("offered")  # learned: the checker replaces the analytical test
+        if not self._accepts(projected[None])[0]:
+            self._count("checker_rejected")
+            return None
+        self._count("checker_accepted")
+        return projected
+
+    def _project_sample(self, target: np.ndarray, near: np.ndarray) -> np.ndarray | None:
+        """Project a sample onto the manifold, the robot on the branch nearest ``near``."""
+        seed = target.copy()
+        if self.options.steer == "chart":
+            seed[:6] = near[:6]
+        return self._project(seed) if self.options.steer == "joint" else self._project_analytic(seed)
+
+    def _project_analytic(self, x: np.ndarray) -> np.ndarray | None:
+        self.projection_calls += 1
+        r = self._analytic.project(x)
+        if r.success:
+            self.projection_successes += 1
+            return r.x
+        return None
 
     def _steer_joint(
         self, start: np.ndarray, target: np.ndarray, max_dist: float
@@ -293,6 +385,7 @@ class CRRTConnect:
         """
         t_end = time.perf_counter() + time_limit_s
         self.projection_calls = self.projection_successes = 0
+        self.checker_stats = {}
         key = slice(6, 10) if self.options.steer == "chart" else slice(0, 6)
         trees = (_Tree([start], key), _Tree(list(goals), key))
         it = 0
@@ -314,6 +407,10 @@ class CRRTConnect:
                 a, b = b, a
                 continue
             ia = a.nearest(target[key])
+            target = self._checked_target(target, a.nodes[ia], rng)
+            if target is None:
+                a, b = b, a
+                continue
             edge = self._steer(a.nodes[ia], target, self.options.extend_step_rad)
             if edge:
                 new = a.add(ia, edge)
@@ -369,4 +466,5 @@ class CRRTConnect:
             self.projection_calls,
             self.projection_successes,
             it,
+            dict(self.checker_stats),
         )

@@ -29,6 +29,7 @@ OMPL object, so no reference cycle keeps them alive (which would print "nanobind
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import ompl.base as ob
@@ -45,7 +46,6 @@ OMPL_PLANNERS: tuple[str, ...] = (
     "RRTstar",
     "InformedRRTstar",
     "SORRTstar",
-    "AORRTC",
     "BITstar",
     "PRM",
     "PRMstar",
@@ -53,8 +53,12 @@ OMPL_PLANNERS: tuple[str, ...] = (
     "BFMT",
     "KPIECE1",
     "BKPIECE1",
-    "LBKPIECE1",
 )
+# Bound in ompl.geometric but left out: AORRTC returns "Invalid goal" at once on every constrained
+# space (its informed sampler treats the space as a plain real vector space); LBKPIECE1 runs but
+# never found a path here (0 of 4 supine queries in 5 s, one in 20 s, atlas and tangent bundle).
+# Not bound in OMPL 2.0.1's Python package: LazyPRM, EST, SBL, BiTRRT.
+_NO_PLANNER_DATA = frozenset({"BITstar"})  # its getPlannerData leaves a C++ reference cycle
 OMPL_SPACES: tuple[str, ...] = ("atlas", "projected", "tangent_bundle")
 
 AMBIENT_DIM = 10
@@ -74,6 +78,9 @@ class ContactOMPLConstraint(ob.Constraint):
     Attributes:
         projection_calls, projection_successes: How often OMPL called ``project`` and how often
             the projector succeeded.
+        deadline: `time.perf_counter` value after which ``project`` fails at once (set by
+            `solve_ompl` during the search: OMPL checks its time limit only between iterations,
+            and one projected-space extension can take thousands of projections).
     """
 
     def __init__(
@@ -84,6 +91,7 @@ class ContactOMPLConstraint(ob.Constraint):
         self._projector = projector
         self.projection_calls = 0
         self.projection_successes = 0
+        self.deadline = math.inf
 
     def function(self, x: np.ndarray, out: np.ndarray) -> None:
         """``out[:] = residual(x)``; a large residual if the evaluation fails (never raises)."""
@@ -105,6 +113,8 @@ class ContactOMPLConstraint(ob.Constraint):
         On failure the projector's last iterate is written back, as OMPL's own Newton does.
         """
         self.projection_calls += 1
+        if time.perf_counter() > self.deadline:
+            return False  # ends a long projected-space walk once the time limit has passed
         try:
             r = self._projector.project(np.array(x, dtype=float))
             x[:] = r.x
@@ -184,10 +194,12 @@ def solve_ompl(
     if not goals:
         raise ValueError("at least one goal is needed")
     previous_level = ou.getLogLevel()
-    ou.setLogLevel(ou.LOG_NONE)  # setSeed logs an error when RNGs already exist; that is fine
+    ou.setLogLevel(ou.LOG_NONE)  # setSeed complains once RNGs exist, yet re-seeds their seeder
     try:
         ou.RNG.setSeed(int(rng.integers(1, 2**31 - 1)))
-        ou.setLogLevel(ou.LOG_WARN if previous_level.value < ou.LOG_WARN.value else previous_level)
+        # Errors only: the informed planners warn on every call that a constrained space is
+        # "not metric" and that their sampler treats it as a real vector space.
+        ou.setLogLevel(ou.LOG_ERROR)
         return _solve(
             system,
             np.asarray(start, dtype=float),
@@ -261,22 +273,26 @@ def _solve(
     ss.setPlanner(_make_planner(planner, si))
     ss.setup()
 
+    constraint.deadline = time.perf_counter() + float(time_limit_s)
     status = ss.solve(float(time_limit_s))
+    constraint.deadline = math.inf  # the path's interpolation below projects too
     exact = bool(status) and ss.haveExactSolutionPath()
     path_arr = np.empty((0, AMBIENT_DIM))
     if exact:
         path = ss.getSolutionPath()
         path.interpolate()
         path_arr = np.array([_state_array(s) for s in path.getStates()])
-    data = ob.PlannerData(si)
-    ss.getPlannerData(data)
-    n_vertices = int(data.numVertices())
+    tree_sizes: tuple[int, ...] = ()
+    if planner not in _NO_PLANNER_DATA:
+        data = ob.PlannerData(si)
+        ss.getPlannerData(data)
+        tree_sizes = (int(data.numVertices()),)
     reason = "" if exact else f"OMPL {planner} on {space}: {status.asString()}"
     result = SearchResult(
         exact,
         path_arr,
         reason,
-        (n_vertices,),
+        tree_sizes,
         constraint.projection_calls,
         constraint.projection_successes,
         0,

@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from planners.crrtc import CRRTConnect, CRRTConnectOptions, SearchResult
+from planners.crrtc import CRRTConnect, CRRTConnectOptions, SearchResult, StateChecker
 from planners.result import PlanResult, certify_path, densify_path
 from toolkit import CoupledSystem, ProjectionError, StateError, UnknownNameError
 from toolkit.robot_ik import branch_flags
@@ -92,6 +92,7 @@ def plan(
     seed: int = 0,
     goal_mode: str = "arm",
     options: CRRTConnectOptions | None = None,
+    checker: StateChecker | None = None,
 ) -> PlanResult:
     """Plan from ``start`` to ``goal`` and certify every waypoint of the returned path.
 
@@ -107,7 +108,8 @@ def plan(
         seed: Seed of the planner's random generator (same seed, same result).
         goal_mode: ``arm`` (default): reach the goal's arm configuration ``q_H``, the robot on
             any valid branch (the goal's own first); ``state``: reach the goal state exactly.
-        options: Further `CRRTConnectOptions` for ``crrtc``.
+        options: Further `CRRTConnectOptions` for ``crrtc`` (``checker_mode`` among them).
+        checker: A learned validity model for the checker modes (``learn.LearnedChecker``).
     """
     if planner not in OWN_PLANNERS and planner not in planner_names():
         raise UnknownNameError("planner", planner, planner_names())
@@ -139,7 +141,8 @@ def plan(
         if space not in OWN_SPACES:
             raise UnknownNameError("space for crrtc", space, OWN_SPACES)
         opts = replace(options or CRRTConnectOptions(), steer=space)
-        crrtc = CRRTConnect(system, system.projector(projector), opts, validity=memo)
+        crrtc = CRRTConnect(system, system.projector(projector), opts, validity=memo,
+                            checker=checker)
         crrtc.allow_wrap = goal_mode == "arm"
         search = crrtc.solve(x0, goals, rng, time_limit_s)
     else:
@@ -173,7 +176,7 @@ def finish(
     step = system.scene.tolerances.max_step_rad
     path = search.path
     reason = search.reason
-    stats: dict[str, object] = {"iterations": search.iterations}
+    stats: dict[str, object] = {"iterations": search.iterations, **search.stats}
     ok = search.success
     worst_p = worst_r = float("nan")
     if ok:

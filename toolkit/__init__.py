@@ -4,6 +4,7 @@ from toolkit.casadi_functions import casadi_functions
 from toolkit.constraint import ContactConstraint, ContactError
 from toolkit.errors import (
     CheckpointError,
+    DatasetError,
     ProjectionError,
     SceneError,
     StateError,
@@ -27,6 +28,7 @@ __all__ = [
     "ContactError",
     "CoupledModel",
     "CoupledSystem",
+    "DatasetError",
     "ProjectionError",
     "ProjectionResult",
     "Projector",

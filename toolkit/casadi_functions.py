@@ -26,15 +26,10 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from toolkit.model import CoupledModel
+from toolkit.model import CoupledModel, joint_axis
 from toolkit.scene import Scene
 from toolkit.system import CoupledSystem
 
-_AXES = {
-    "JointModelRX": (1.0, 0.0, 0.0),
-    "JointModelRY": (0.0, 1.0, 0.0),
-    "JointModelRZ": (0.0, 0.0, 1.0),
-}
 _SMALL_SIN2 = 1e-6  # below this sin(theta)^2 (theta < pi/2), log3 uses its Taylor series
 _SMALL_THETA2 = 1e-4  # below this theta^2, the log6 coefficients use their Taylor series
 
@@ -44,17 +39,6 @@ def _rot_axis(axis: np.ndarray, q: ca.SX) -> ca.SX:
     a = ca.DM(axis)
     c, s = ca.cos(q), ca.sin(q)
     return c * ca.DM.eye(3) + s * ca.skew(a) + (1 - c) * ca.mtimes(a, a.T)
-
-
-def _joint_axis(joint: object) -> np.ndarray:
-    """Unit rotation axis of a revolute joint model, in the joint's frame."""
-    name = joint.shortname()  # type: ignore[attr-defined]
-    if name in _AXES:
-        return np.array(_AXES[name])
-    if name == "JointModelRevoluteUnaligned":
-        axis = np.asarray(joint.extract().axis, dtype=float)  # type: ignore[attr-defined]
-        return axis / np.linalg.norm(axis)
-    raise NotImplementedError(f"joint type {name} is not supported (only revolute joints)")
 
 
 def _frame_pose(cm: CoupledModel, frame_id: int, x: ca.SX) -> tuple[ca.SX, ca.SX]:
@@ -76,7 +60,7 @@ def _frame_pose(cm: CoupledModel, frame_id: int, x: ca.SX) -> tuple[ca.SX, ca.SX
         placement = model.jointPlacements[j]
         p = p + ca.mtimes(R, ca.DM(placement.translation))
         R = ca.mtimes(R, ca.DM(placement.rotation))
-        R = ca.mtimes(R, _rot_axis(_joint_axis(joint), x[q_of_idx[joint.idx_q]]))
+        R = ca.mtimes(R, _rot_axis(joint_axis(joint), x[q_of_idx[joint.idx_q]]))
     p = p + ca.mtimes(R, ca.DM(frame.placement.translation))
     R = ca.mtimes(R, ca.DM(frame.placement.rotation))
     return R, p

@@ -65,3 +65,15 @@ class UnknownNameError(ToolkitError):
 
 class CheckpointError(ToolkitError):
     """A learned-checker checkpoint is corrupt or does not match its use."""
+
+
+class DatasetError(ToolkitError):
+    """A dataset file is missing, corrupt, or does not hold the expected arrays.
+
+    Attributes:
+        path: The file.
+    """
+
+    def __init__(self, message: str, path: str = "") -> None:
+        self.path = path
+        super().__init__(f"{path}: {message}" if path else message)

@@ -59,6 +59,24 @@ MOUNT_EXCLUDED: tuple[str, ...] = ("base_link", "shoulder_link")
 GRIPPER_CLEARANCE_M = 0.005  # gap between the gripper cylinder's end and the forearm surface [m]
 
 
+_REVOLUTE_AXES = {
+    "JointModelRX": (1.0, 0.0, 0.0),
+    "JointModelRY": (0.0, 1.0, 0.0),
+    "JointModelRZ": (0.0, 0.0, 1.0),
+}
+
+
+def joint_axis(joint: pin.JointModel) -> np.ndarray:
+    """Unit rotation axis of a revolute Pinocchio joint model, in the joint's frame."""
+    name = joint.shortname()
+    if name in _REVOLUTE_AXES:
+        return np.array(_REVOLUTE_AXES[name])
+    if name == "JointModelRevoluteUnaligned":
+        axis = np.asarray(joint.extract().axis, dtype=float)
+        return axis / np.linalg.norm(axis)
+    raise NotImplementedError(f"joint type {name} is not supported (only revolute joints)")
+
+
 @dataclass(frozen=True)
 class RobotResources:
     """Where the robot's files are on this machine."""

@@ -1,0 +1,300 @@
+"""Dataset of coupled states labelled by the analytical checker, with continuous residuals.
+
+Sources (the paper's Table I): ``projected`` positives (successful projections that pass every
+validity test), and three kinds of negatives: ``failed_projection`` (projections that did not
+converge or ended invalid), ``hard_negative`` (perturbations of projected positives that are
+invalid: half off the manifold, half moved along it into collision or out of range), and
+``uniform`` (uniform robot-human samples). Every label is `toolkit.ValidityChecker.is_valid` of
+the stored state, and each state also stores its contact residual, minimum collision distance and
+range-of-motion margin.
+
+Positives come half from the paper's sampler (uniform robot angles, the arm at rest, then the
+``handshake`` projector) and half from ours (uniform arm angles, then the ``analytic`` projector on
+a random robot branch); the array ``projector`` says which.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import multiprocessing as mp
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from toolkit import CoupledSystem, DatasetError, Scene, load_scene
+
+SOURCES: tuple[str, ...] = ("projected", "failed_projection", "hard_negative", "uniform")
+ARRAYS: tuple[str, ...] = (
+    "x", "valid", "source", "projector", "residual_pos_m", "residual_rot_rad", "min_distance_m",
+    "rom_margin_rad",
+)
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """What to generate.
+
+    Attributes:
+        positives: Number of projected positives.
+        negatives: Number of negatives, split by the fractions below (rest: uniform).
+        failed_fraction: Share of negatives that are failed projections.
+        hard_fraction: Share of negatives that are hard perturbations.
+        hard_sigma_rad: Largest standard deviation of the perturbations [rad] (each draws one
+            uniformly in [0.1, 1] times this).
+        chunk_size: Positives per work chunk (the unit of parallel work and of seeding).
+        workers: Processes (1 runs in this process).
+    """
+
+    positives: int = 5000
+    negatives: int = 25000
+    failed_fraction: float = 0.2
+    hard_fraction: float = 0.4
+    hard_sigma_rad: float = 0.1
+    chunk_size: int = 250
+    workers: int = 2
+
+    def __post_init__(self) -> None:
+        if self.positives < 1 or self.negatives < 0 or self.chunk_size < 1 or self.workers < 1:
+            raise ValueError("positives and chunk_size must be >= 1, negatives >= 0, workers >= 1")
+        if not (0 <= self.failed_fraction and 0 <= self.hard_fraction
+                and self.failed_fraction + self.hard_fraction <= 1):
+            raise ValueError("failed_fraction + hard_fraction must lie in [0, 1]")
+
+
+@dataclass
+class Dataset:
+    """Arrays of one dataset (N samples) and where they came from."""
+
+    x: np.ndarray  # (N, 10) [rad]
+    valid: np.ndarray  # (N,) bool
+    source: np.ndarray  # (N,) str, one of SOURCES
+    projector: np.ndarray  # (N,) str: projector of the sample ("" if none)
+    residual_pos_m: np.ndarray  # (N,) contact position error [m]
+    residual_rot_rad: np.ndarray  # (N,) contact orientation error [rad]
+    min_distance_m: np.ndarray  # (N,) smallest signed distance over the collision pairs [m]
+    rom_margin_rad: np.ndarray  # (N,) smallest distance of an arm joint to its range [rad]
+    scene: str
+    seed: int
+    x_lower: np.ndarray  # (10,) joint bounds used for normalisation [rad]
+    x_upper: np.ndarray
+    stats: dict[str, Any] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.x)
+
+    def digest(self) -> str:
+        """SHA-256 of the states and labels (identifies the data a checkpoint was trained on)."""
+        h = hashlib.sha256()
+        h.update(np.ascontiguousarray(self.x, dtype=np.float64).tobytes())
+        h.update(np.ascontiguousarray(self.valid, dtype=bool).tobytes())
+        return h.hexdigest()
+
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        arrays = {k: getattr(self, k) for k in ARRAYS}
+        np.savez_compressed(path, **arrays, scene=np.array(self.scene), seed=np.array(self.seed),
+                            x_lower=self.x_lower, x_upper=self.x_upper,
+                            stats=np.array(json.dumps(self.stats)))
+        return path if path.suffix == ".npz" else path.with_suffix(path.suffix + ".npz")
+
+    @staticmethod
+    def load(path: str | Path) -> Dataset:
+        """Load and check a dataset file; raises `DatasetError` for a missing or corrupt file."""
+        path = str(path)
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                data = {k: f[k] for k in f.files}
+        except (OSError, ValueError, EOFError) as exc:
+            raise DatasetError(f"cannot read dataset: {exc}", path) from exc
+        missing = [k for k in (*ARRAYS, "scene", "seed", "x_lower", "x_upper") if k not in data]
+        if missing:
+            raise DatasetError(f"missing arrays {missing}", path)
+        n = len(data["x"])
+        if data["x"].ndim != 2 or data["x"].shape[1] != 10:
+            raise DatasetError(f"x has shape {data['x'].shape}, expected (N, 10)", path)
+        for k in ARRAYS:
+            if len(data[k]) != n:
+                raise DatasetError(f"{k} has {len(data[k])} rows, x has {n}", path)
+        if not np.all(np.isfinite(data["x"])):
+            raise DatasetError("x holds NaN or infinite values", path)
+        stats = json.loads(str(data["stats"])) if "stats" in data else {}
+        return Dataset(
+            x=data["x"].astype(float), valid=data["valid"].astype(bool),
+            source=data["source"].astype(str), projector=data["projector"].astype(str),
+            residual_pos_m=data["residual_pos_m"], residual_rot_rad=data["residual_rot_rad"],
+            min_distance_m=data["min_distance_m"], rom_margin_rad=data["rom_margin_rad"],
+            scene=str(data["scene"]), seed=int(data["seed"]), x_lower=data["x_lower"],
+            x_upper=data["x_upper"], stats=stats,
+        )
+
+    @staticmethod
+    def concatenate(parts: list[Dataset]) -> Dataset:
+        """One dataset of several (e.g. both scenes); bounds must agree."""
+        if not parts:
+            raise DatasetError("no datasets to concatenate")
+        for p in parts[1:]:
+            if not (np.allclose(p.x_lower, parts[0].x_lower)
+                    and np.allclose(p.x_upper, parts[0].x_upper)):
+                raise DatasetError("datasets have different joint bounds")
+        cat = {k: np.concatenate([getattr(p, k) for p in parts]) for k in ARRAYS}
+        return Dataset(**cat, scene="+".join(p.scene for p in parts), seed=parts[0].seed,
+                       x_lower=parts[0].x_lower, x_upper=parts[0].x_upper,
+                       stats={p.scene: p.stats for p in parts})
+
+
+@dataclass(frozen=True)
+class _Chunk:
+    index: int
+    positives: int
+    failed: int
+    hard: int
+    uniform: int
+    seed: np.random.SeedSequence
+
+
+_worker_system: CoupledSystem | None = None
+
+
+def _init_worker(scene: Scene) -> None:
+    global _worker_system
+    _worker_system = CoupledSystem(scene)
+
+
+def rom_margin(system: CoupledSystem, x: np.ndarray) -> float:
+    """Smallest distance of an arm joint to the edge of its range [rad] (negative outside)."""
+    lo, hi = system.model.x_lower[6:], system.model.x_upper[6:]
+    return float(np.min(np.minimum(x[6:] - lo, hi - x[6:])))
+
+
+def label(system: CoupledSystem, x: np.ndarray) -> tuple[bool, float, float, float, float]:
+    """Analytical label and continuous labels of one state."""
+    err = system.constraint.error(x)
+    dmin, _ = system.model.min_distance(x)
+    return (bool(system.validity.is_valid(x).valid), err.pos_m, err.rot_rad, dmin,
+            rom_margin(system, x))
+
+
+def _run_chunk(chunk: _Chunk, system: CoupledSystem | None = None) -> dict[str, Any]:
+    system = system if system is not None else _worker_system
+    assert system is not None
+    rng = np.random.default_rng(chunk.seed)
+    m = system.model
+    rest = system.rest_state()
+    handshake = system.projector("handshake")
+    analytic = system.projector("analytic")
+    rows: list[tuple[np.ndarray, str, str]] = []
+    positives: list[np.ndarray] = []
+    stats = {p: {"attempts": 0, "state_invalid": 0, "not_converged": 0}
+             for p in ("handshake", "analytic")}
+    failed = 0
+    while len(positives) < chunk.positives:
+        name = "handshake" if len(positives) % 2 == 0 else "analytic"
+        x = rest.copy()
+        if name == "handshake":
+            x[:6] = rng.uniform(m.x_lower[:6], m.x_upper[:6])
+            r = handshake.project(x)
+        else:
+            x[:6] = rng.uniform(-np.pi, np.pi, 6)  # a random robot seed picks a random branch
+            x[6:] = rng.uniform(m.x_lower[6:], m.x_upper[6:])
+            r = analytic.project(x)
+        st = stats[name]
+        st["attempts"] += 1
+        if not r.success:
+            st["not_converged"] += 1
+        elif system.validity.is_valid(r.x):
+            positives.append(r.x)
+            rows.append((r.x, "projected", name))
+            continue
+        else:
+            st["state_invalid"] += 1
+        if failed < chunk.failed:
+            failed += 1
+            rows.append((r.x, "failed_projection", name))
+    hard = 0
+    while hard < chunk.hard:
+        base = positives[int(rng.integers(len(positives)))]
+        sigma = chunk_sigma = rng.uniform(0.1, 1.0) * _HARD_SIGMA[0]
+        x = base.copy()
+        if hard % 2 == 0:  # off the manifold
+            x += rng.normal(0.0, sigma, 10)
+        else:  # along the manifold: move the arm, re-solve the robot near the base
+            x[6:] += rng.normal(0.0, chunk_sigma * 3.0, 4)
+            x = analytic.project(x).x
+        x = np.clip(x, m.x_lower, m.x_upper)
+        if not system.validity.is_valid(x):
+            rows.append((x, "hard_negative", "analytic" if hard % 2 else ""))
+            hard += 1
+    for _ in range(chunk.uniform):
+        rows.append((rng.uniform(m.x_lower, m.x_upper), "uniform", ""))
+    xs = np.array([r[0] for r in rows])
+    labels = np.array([label(system, x) for x in xs])
+    return {
+        "index": chunk.index,
+        "x": xs,
+        "source": np.array([r[1] for r in rows]),
+        "projector": np.array([r[2] for r in rows]),
+        "labels": labels,
+        "stats": stats,
+    }
+
+
+_HARD_SIGMA = [0.1]  # set per run (a module value, so that worker processes see it via fork)
+
+
+def _split(total: int, parts: int) -> list[int]:
+    base, extra = divmod(total, parts)
+    return [base + (1 if i < extra else 0) for i in range(parts)]
+
+
+def generate_dataset(scene: Scene | str, config: DatasetConfig, seed: int,
+                     progress: bool = True) -> Dataset:
+    """Generate a dataset; reproducible for a seed whatever the number of workers."""
+    scene = scene if isinstance(scene, Scene) else load_scene(scene)
+    n_chunks = math.ceil(config.positives / config.chunk_size)
+    n_failed = round(config.negatives * config.failed_fraction)
+    n_hard = round(config.negatives * config.hard_fraction)
+    n_uniform = config.negatives - n_failed - n_hard
+    seeds = np.random.SeedSequence(seed).spawn(n_chunks)
+    chunks = [
+        _Chunk(i, p, f, h, u, s)
+        for i, (p, f, h, u, s) in enumerate(zip(
+            _split(config.positives, n_chunks), _split(n_failed, n_chunks),
+            _split(n_hard, n_chunks), _split(n_uniform, n_chunks), seeds, strict=True))
+    ]
+    _HARD_SIGMA[0] = config.hard_sigma_rad
+    bar = tqdm(total=len(chunks), desc=f"dataset {scene.name}", unit="chunk", disable=not progress)
+    results = []
+    if config.workers == 1:
+        system = CoupledSystem(scene)
+        for c in chunks:
+            results.append(_run_chunk(c, system))
+            bar.update()
+    else:
+        ctx = mp.get_context("fork")
+        with ctx.Pool(config.workers, initializer=_init_worker, initargs=(scene,)) as pool:
+            for res in pool.imap(_run_chunk, chunks):
+                results.append(res)
+                bar.update()
+    bar.close()
+    results.sort(key=lambda r: r["index"])
+    labels = np.concatenate([r["labels"] for r in results])
+    stats: dict[str, Any] = {p: {k: sum(r["stats"][p][k] for r in results)
+                                 for k in ("attempts", "state_invalid", "not_converged")}
+                             for p in ("handshake", "analytic")}
+    stats["config"] = asdict(config)
+    system_bounds = CoupledSystem(scene).model
+    return Dataset(
+        x=np.concatenate([r["x"] for r in results]),
+        valid=labels[:, 0].astype(bool),
+        source=np.concatenate([r["source"] for r in results]),
+        projector=np.concatenate([r["projector"] for r in results]),
+        residual_pos_m=labels[:, 1], residual_rot_rad=labels[:, 2],
+        min_distance_m=labels[:, 3], rom_margin_rad=labels[:, 4],
+        scene=scene.name, seed=seed,
+        x_lower=system_bounds.x_lower.copy(), x_upper=system_bounds.x_upper.copy(), stats=stats,
+    )

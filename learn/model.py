@@ -1,0 +1,103 @@
+"""The networks: the paper's validity MLP and our residual predictor, with input normalisation."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from learn.torch_kinematics import CONTACT_FEATURES, TorchKinematics, contact_features
+
+RESIDUAL_TARGETS: tuple[str, ...] = (
+    "log10_residual_pos_m", "log10_residual_rot_rad", "min_distance_m", "rom_margin_rad",
+)
+
+
+FEATURES: tuple[str, ...] = ("contact", "joints")
+
+
+@dataclass(frozen=True)
+class NetConfig:
+    """Architecture.
+
+    Attributes:
+        hidden: Hidden layer sizes (the paper: 128, 128, 64).
+        dropout: Dropout after each hidden layer (the paper: 0.05).
+        features: ``joints``: the 10 normalised joint angles (the paper); ``contact``: those plus
+            forward-kinematics features of the scene (joint origins, grasp-frame errors; see
+            `learn.torch_kinematics.contact_features`), for a single-scene checker.
+    """
+
+    hidden: tuple[int, ...] = (128, 128, 64)
+    dropout: float = 0.05
+    features: str = "joints"
+
+    def __post_init__(self) -> None:
+        if self.features not in FEATURES:
+            raise ValueError(f"features must be one of {FEATURES}, got {self.features!r}")
+
+
+def mlp(n_in: int, n_out: int, config: NetConfig) -> nn.Sequential:
+    """ReLU MLP with dropout after every hidden layer."""
+    layers: list[nn.Module] = []
+    width = n_in
+    for h in config.hidden:
+        layers += [nn.Linear(width, h), nn.ReLU(), nn.Dropout(config.dropout)]
+        width = h
+    layers.append(nn.Linear(width, n_out))
+    return nn.Sequential(*layers)
+
+
+class Normalizer(nn.Module):
+    """Maps states from their joint bounds to [-1, 1] (and back)."""
+
+    def __init__(self, x_lower: np.ndarray, x_upper: np.ndarray) -> None:
+        super().__init__()
+        lo = torch.as_tensor(np.asarray(x_lower), dtype=torch.float32)
+        hi = torch.as_tensor(np.asarray(x_upper), dtype=torch.float32)
+        if lo.shape != (10,) or hi.shape != (10,) or not torch.all(hi > lo):
+            raise ValueError("joint bounds must be (10,) with upper > lower")
+        self.register_buffer("centre", 0.5 * (hi + lo))
+        self.register_buffer("half_range", 0.5 * (hi - lo))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - self.centre) / self.half_range
+
+    def inverse(self, z: torch.Tensor) -> torch.Tensor:
+        return z * self.half_range + self.centre
+
+
+class CheckerNet(nn.Module):
+    """Validity logit (the paper's MLP) and standardised residual predictions (a second MLP)."""
+
+    def __init__(self, x_lower: np.ndarray, x_upper: np.ndarray, config: NetConfig,
+                 kinematics: TorchKinematics | None = None) -> None:
+        super().__init__()
+        if (config.features == "contact") != (kinematics is not None):
+            raise ValueError("contact features need the scene's kinematics, joint features none")
+        self.config = config
+        self.normalizer = Normalizer(x_lower, x_upper)
+        self.kinematics = kinematics
+        n_in = 10 + (CONTACT_FEATURES if kinematics is not None else 0)
+        self.classifier = mlp(n_in, 1, config)
+        self.regressor = mlp(n_in, len(RESIDUAL_TARGETS), config)
+        self.register_buffer("target_mean", torch.zeros(len(RESIDUAL_TARGETS)))
+        self.register_buffer("target_std", torch.ones(len(RESIDUAL_TARGETS)))
+
+    def inputs(self, x: torch.Tensor) -> torch.Tensor:
+        """The network input of states ``x`` (N, 10) [rad]."""
+        z = self.normalizer(x).to(torch.float32)
+        if self.kinematics is None:
+            return z
+        f = contact_features(self.kinematics, x.to(torch.float64)).to(torch.float32)
+        return torch.cat([z, f], dim=1)
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        z = self.inputs(x)
+        return self.classifier(z).squeeze(-1), self.regressor(z)
+
+    def residuals(self, x: torch.Tensor) -> torch.Tensor:
+        """Predicted residuals in their units (see `RESIDUAL_TARGETS`)."""
+        return self.regressor(self.inputs(x)) * self.target_std + self.target_mean
