@@ -52,8 +52,11 @@ def _add_plan(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout, only")
     p.add_argument("-o", "--output", help="also write the JSON result to this file")
     p.add_argument("--checker", help="learned-checker checkpoint (from m4c train)")
-    p.add_argument("--checker-mode", default=None, help="off|filter|learned|bias "
-                   "(default: filter with --checker, else off)")
+    p.add_argument(
+        "--checker-mode",
+        default=None,
+        help="off|filter|learned|bias (default: filter with --checker, else off)",
+    )
     p.add_argument("--threshold", default="f1", help="f1, recall, or a probability in [0, 1]")
 
 
@@ -179,23 +182,30 @@ def run_export(args: argparse.Namespace) -> int:
 def run_dataset(args: argparse.Namespace) -> int:
     from learn.dataset import DatasetConfig, generate_dataset
 
-    config = DatasetConfig(positives=args.positives, negatives=args.negatives,
-                           workers=args.workers)
+    config = DatasetConfig(positives=args.positives, negatives=args.negatives, workers=args.workers)
     t0 = time.perf_counter()
     data = generate_dataset(load_scene(args.scene), config, seed=args.seed, progress=True)
     elapsed = time.perf_counter() - t0
     path = data.save(args.output)
-    summary = {"output": str(path), "samples": len(data), "valid": int(data.valid.sum()),
-               "sources": {s: int((data.source == s).sum()) for s in np.unique(data.source)},
-               "projection_stats": {k: v for k, v in data.stats.items() if k != "config"},
-               "time_s": elapsed, "scene": data.scene, "seed": data.seed}
+    summary = {
+        "output": str(path),
+        "samples": len(data),
+        "valid": int(data.valid.sum()),
+        "sources": {s: int((data.source == s).sum()) for s in np.unique(data.source)},
+        "projection_stats": {k: v for k, v in data.stats.items() if k != "config"},
+        "time_s": elapsed,
+        "scene": data.scene,
+        "seed": data.seed,
+    }
     if args.json:
         sys.stdout.write(json.dumps(summary) + "\n")
     else:
         print(f"wrote {path}: {len(data)} states ({summary['valid']} valid) in {elapsed:.1f} s")
         for name, st in summary["projection_stats"].items():
-            print(f"  {name}: {st['attempts']} attempts, {st['state_invalid']} state-invalid, "
-                  f"{st['not_converged']} not converged")
+            print(
+                f"  {name}: {st['attempts']} attempts, {st['state_invalid']} state-invalid, "
+                f"{st['not_converged']} not converged"
+            )
     return 0
 
 
@@ -204,18 +214,30 @@ def run_train(args: argparse.Namespace) -> int:
     from learn.train import TrainConfig, format_metrics, plot_roc, save_checkpoint, train
 
     data = Dataset.concatenate([Dataset.load(p) for p in args.data])
-    config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
-                         weight_decay=args.weight_decay, pos_weight=args.pos_weight,
-                         recall_target=args.recall_target, features=args.features,
-                         seed=args.seed)
+    config = TrainConfig(
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        weight_decay=args.weight_decay,
+        pos_weight=args.pos_weight,
+        recall_target=args.recall_target,
+        features=args.features,
+        seed=args.seed,
+    )
     result = train(data, config, progress=True)
     save_checkpoint(result, args.output)
-    out = {"checkpoint": args.output, "train_time_s": result.train_time_s,
-           "auroc": result.metrics["auroc"], "threshold_f1": result.thresholds["f1"],
-           "threshold_recall": result.thresholds["recall"],
-           **{k: result.metrics["f1"][k] for k in ("accuracy", "precision", "recall", "fpr")},
-           "per_source": result.metrics["f1"]["per_source"], "metrics": result.metrics,
-           "final_loss": result.loss_history[-1], "dataset_sha256": result.dataset_sha256}
+    out = {
+        "checkpoint": args.output,
+        "train_time_s": result.train_time_s,
+        "auroc": result.metrics["auroc"],
+        "threshold_f1": result.thresholds["f1"],
+        "threshold_recall": result.thresholds["recall"],
+        **{k: result.metrics["f1"][k] for k in ("accuracy", "precision", "recall", "fpr")},
+        "per_source": result.metrics["f1"]["per_source"],
+        "metrics": result.metrics,
+        "final_loss": result.loss_history[-1],
+        "dataset_sha256": result.dataset_sha256,
+    }
     if args.metrics:
         Path(args.metrics).write_text(json.dumps(out, indent=2), encoding="utf-8")
     if args.roc:

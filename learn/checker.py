@@ -22,7 +22,8 @@ def resolve_threshold(checkpoint: Checkpoint, threshold: str | float) -> float:
     except (TypeError, ValueError) as exc:
         raise CheckpointError(
             f"threshold must be one of {', '.join(checkpoint.thresholds)} or a number in [0, 1], "
-            f"got {threshold!r}") from exc
+            f"got {threshold!r}"
+        ) from exc
     if not 0.0 <= value <= 1.0:
         raise CheckpointError(f"threshold {value} is outside [0, 1]")
     return value
@@ -36,15 +37,25 @@ class LearnedChecker:
         checkpoint: The loaded checkpoint.
     """
 
-    def __init__(self, checkpoint: Checkpoint | str | Path, threshold: str | float = "f1",
-                 scene: str | None = None) -> None:
-        self.checkpoint = (checkpoint if isinstance(checkpoint, Checkpoint)
-                           else load_checkpoint(checkpoint))
-        if scene is not None and self.checkpoint.scene and self.checkpoint.scene != scene \
-                and self.checkpoint.net.kinematics is not None:
+    def __init__(
+        self,
+        checkpoint: Checkpoint | str | Path,
+        threshold: str | float = "f1",
+        scene: str | None = None,
+    ) -> None:
+        self.checkpoint = (
+            checkpoint if isinstance(checkpoint, Checkpoint) else load_checkpoint(checkpoint)
+        )
+        if (
+            scene is not None
+            and self.checkpoint.scene
+            and self.checkpoint.scene != scene
+            and self.checkpoint.net.kinematics is not None
+        ):
             raise CheckpointError(
                 f"checkpoint was trained on scene {self.checkpoint.scene!r} with its kinematics; "
-                f"it cannot check scene {scene!r}")
+                f"it cannot check scene {scene!r}"
+            )
         self.threshold = resolve_threshold(self.checkpoint, threshold)
         self.net = self.checkpoint.net.eval()
 

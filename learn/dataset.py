@@ -30,7 +30,13 @@ from toolkit import CoupledSystem, DatasetError, Scene, load_scene
 
 SOURCES: tuple[str, ...] = ("projected", "failed_projection", "hard_negative", "uniform")
 ARRAYS: tuple[str, ...] = (
-    "x", "valid", "source", "projector", "residual_pos_m", "residual_rot_rad", "min_distance_m",
+    "x",
+    "valid",
+    "source",
+    "projector",
+    "residual_pos_m",
+    "residual_rot_rad",
+    "min_distance_m",
     "rom_margin_rad",
 )
 
@@ -61,8 +67,11 @@ class DatasetConfig:
     def __post_init__(self) -> None:
         if self.positives < 1 or self.negatives < 0 or self.chunk_size < 1 or self.workers < 1:
             raise ValueError("positives and chunk_size must be >= 1, negatives >= 0, workers >= 1")
-        if not (0 <= self.failed_fraction and 0 <= self.hard_fraction
-                and self.failed_fraction + self.hard_fraction <= 1):
+        if not (
+            self.failed_fraction >= 0
+            and self.hard_fraction >= 0
+            and self.failed_fraction + self.hard_fraction <= 1
+        ):
             raise ValueError("failed_fraction + hard_fraction must lie in [0, 1]")
 
 
@@ -97,9 +106,15 @@ class Dataset:
     def save(self, path: str | Path) -> Path:
         path = Path(path)
         arrays = {k: getattr(self, k) for k in ARRAYS}
-        np.savez_compressed(path, **arrays, scene=np.array(self.scene), seed=np.array(self.seed),
-                            x_lower=self.x_lower, x_upper=self.x_upper,
-                            stats=np.array(json.dumps(self.stats)))
+        np.savez_compressed(
+            path,
+            **arrays,
+            scene=np.array(self.scene),
+            seed=np.array(self.seed),
+            x_lower=self.x_lower,
+            x_upper=self.x_upper,
+            stats=np.array(json.dumps(self.stats)),
+        )
         return path if path.suffix == ".npz" else path.with_suffix(path.suffix + ".npz")
 
     @staticmethod
@@ -124,12 +139,19 @@ class Dataset:
             raise DatasetError("x holds NaN or infinite values", path)
         stats = json.loads(str(data["stats"])) if "stats" in data else {}
         return Dataset(
-            x=data["x"].astype(float), valid=data["valid"].astype(bool),
-            source=data["source"].astype(str), projector=data["projector"].astype(str),
-            residual_pos_m=data["residual_pos_m"], residual_rot_rad=data["residual_rot_rad"],
-            min_distance_m=data["min_distance_m"], rom_margin_rad=data["rom_margin_rad"],
-            scene=str(data["scene"]), seed=int(data["seed"]), x_lower=data["x_lower"],
-            x_upper=data["x_upper"], stats=stats,
+            x=data["x"].astype(float),
+            valid=data["valid"].astype(bool),
+            source=data["source"].astype(str),
+            projector=data["projector"].astype(str),
+            residual_pos_m=data["residual_pos_m"],
+            residual_rot_rad=data["residual_rot_rad"],
+            min_distance_m=data["min_distance_m"],
+            rom_margin_rad=data["rom_margin_rad"],
+            scene=str(data["scene"]),
+            seed=int(data["seed"]),
+            x_lower=data["x_lower"],
+            x_upper=data["x_upper"],
+            stats=stats,
         )
 
     @staticmethod
@@ -138,13 +160,20 @@ class Dataset:
         if not parts:
             raise DatasetError("no datasets to concatenate")
         for p in parts[1:]:
-            if not (np.allclose(p.x_lower, parts[0].x_lower)
-                    and np.allclose(p.x_upper, parts[0].x_upper)):
+            if not (
+                np.allclose(p.x_lower, parts[0].x_lower)
+                and np.allclose(p.x_upper, parts[0].x_upper)
+            ):
                 raise DatasetError("datasets have different joint bounds")
         cat = {k: np.concatenate([getattr(p, k) for p in parts]) for k in ARRAYS}
-        return Dataset(**cat, scene="+".join(p.scene for p in parts), seed=parts[0].seed,
-                       x_lower=parts[0].x_lower, x_upper=parts[0].x_upper,
-                       stats={p.scene: p.stats for p in parts})
+        return Dataset(
+            **cat,
+            scene="+".join(p.scene for p in parts),
+            seed=parts[0].seed,
+            x_lower=parts[0].x_lower,
+            x_upper=parts[0].x_upper,
+            stats={p.scene: p.stats for p in parts},
+        )
 
 
 @dataclass(frozen=True)
@@ -175,8 +204,13 @@ def label(system: CoupledSystem, x: np.ndarray) -> tuple[bool, float, float, flo
     """Analytical label and continuous labels of one state."""
     err = system.constraint.error(x)
     dmin, _ = system.model.min_distance(x)
-    return (bool(system.validity.is_valid(x).valid), err.pos_m, err.rot_rad, dmin,
-            rom_margin(system, x))
+    return (
+        bool(system.validity.is_valid(x).valid),
+        err.pos_m,
+        err.rot_rad,
+        dmin,
+        rom_margin(system, x),
+    )
 
 
 def _run_chunk(chunk: _Chunk, system: CoupledSystem | None = None) -> dict[str, Any]:
@@ -189,8 +223,10 @@ def _run_chunk(chunk: _Chunk, system: CoupledSystem | None = None) -> dict[str, 
     analytic = system.projector("analytic")
     rows: list[tuple[np.ndarray, str, str]] = []
     positives: list[np.ndarray] = []
-    stats = {p: {"attempts": 0, "state_invalid": 0, "not_converged": 0}
-             for p in ("handshake", "analytic")}
+    stats = {
+        p: {"attempts": 0, "state_invalid": 0, "not_converged": 0}
+        for p in ("handshake", "analytic")
+    }
     failed = 0
     while len(positives) < chunk.positives:
         name = "handshake" if len(positives) % 2 == 0 else "analytic"
@@ -251,8 +287,9 @@ def _split(total: int, parts: int) -> list[int]:
     return [base + (1 if i < extra else 0) for i in range(parts)]
 
 
-def generate_dataset(scene: Scene | str, config: DatasetConfig, seed: int,
-                     progress: bool = True) -> Dataset:
+def generate_dataset(
+    scene: Scene | str, config: DatasetConfig, seed: int, progress: bool = True
+) -> Dataset:
     """Generate a dataset; reproducible for a seed whatever the number of workers."""
     scene = scene if isinstance(scene, Scene) else load_scene(scene)
     n_chunks = math.ceil(config.positives / config.chunk_size)
@@ -262,9 +299,16 @@ def generate_dataset(scene: Scene | str, config: DatasetConfig, seed: int,
     seeds = np.random.SeedSequence(seed).spawn(n_chunks)
     chunks = [
         _Chunk(i, p, f, h, u, s)
-        for i, (p, f, h, u, s) in enumerate(zip(
-            _split(config.positives, n_chunks), _split(n_failed, n_chunks),
-            _split(n_hard, n_chunks), _split(n_uniform, n_chunks), seeds, strict=True))
+        for i, (p, f, h, u, s) in enumerate(
+            zip(
+                _split(config.positives, n_chunks),
+                _split(n_failed, n_chunks),
+                _split(n_hard, n_chunks),
+                _split(n_uniform, n_chunks),
+                seeds,
+                strict=True,
+            )
+        )
     ]
     _HARD_SIGMA[0] = config.hard_sigma_rad
     bar = tqdm(total=len(chunks), desc=f"dataset {scene.name}", unit="chunk", disable=not progress)
@@ -283,9 +327,13 @@ def generate_dataset(scene: Scene | str, config: DatasetConfig, seed: int,
     bar.close()
     results.sort(key=lambda r: r["index"])
     labels = np.concatenate([r["labels"] for r in results])
-    stats: dict[str, Any] = {p: {k: sum(r["stats"][p][k] for r in results)
-                                 for k in ("attempts", "state_invalid", "not_converged")}
-                             for p in ("handshake", "analytic")}
+    stats: dict[str, Any] = {
+        p: {
+            k: sum(r["stats"][p][k] for r in results)
+            for k in ("attempts", "state_invalid", "not_converged")
+        }
+        for p in ("handshake", "analytic")
+    }
     stats["config"] = asdict(config)
     system_bounds = CoupledSystem(scene).model
     return Dataset(
@@ -293,8 +341,13 @@ def generate_dataset(scene: Scene | str, config: DatasetConfig, seed: int,
         valid=labels[:, 0].astype(bool),
         source=np.concatenate([r["source"] for r in results]),
         projector=np.concatenate([r["projector"] for r in results]),
-        residual_pos_m=labels[:, 1], residual_rot_rad=labels[:, 2],
-        min_distance_m=labels[:, 3], rom_margin_rad=labels[:, 4],
-        scene=scene.name, seed=seed,
-        x_lower=system_bounds.x_lower.copy(), x_upper=system_bounds.x_upper.copy(), stats=stats,
+        residual_pos_m=labels[:, 1],
+        residual_rot_rad=labels[:, 2],
+        min_distance_m=labels[:, 3],
+        rom_margin_rad=labels[:, 4],
+        scene=scene.name,
+        seed=seed,
+        x_lower=system_bounds.x_lower.copy(),
+        x_upper=system_bounds.x_upper.copy(),
+        stats=stats,
     )

@@ -21,7 +21,7 @@ def auroc(scores: np.ndarray, labels: np.ndarray) -> float:
         j = i
         while j + 1 < len(sorted_scores) and sorted_scores[j + 1] == sorted_scores[i]:
             j += 1
-        ranks[order[i:j + 1]] = 0.5 * (i + j) + 1.0
+        ranks[order[i : j + 1]] = 0.5 * (i + j) + 1.0
         i = j + 1
     return float((ranks[labels].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
 
@@ -67,8 +67,9 @@ def rates(probs: np.ndarray, labels: np.ndarray, threshold: float) -> Rates:
     return Rates(threshold, (tp + tn) / len(labels), precision, recall, fpr, f1)
 
 
-def sweep_f1_threshold(probs: np.ndarray, labels: np.ndarray, max_fpr: float = 0.1,
-                       grid: np.ndarray | None = None) -> Rates:
+def sweep_f1_threshold(
+    probs: np.ndarray, labels: np.ndarray, max_fpr: float = 0.1, grid: np.ndarray | None = None
+) -> Rates:
     """The threshold in 0.05..0.95 maximising F1 subject to FPR <= ``max_fpr``.
 
     If no threshold meets the cap, the one with the smallest FPR is returned.
@@ -90,8 +91,9 @@ def recall_threshold(probs: np.ndarray, labels: np.ndarray, target_recall: float
     return rates(probs, labels, float(pos[min(k, len(pos) - 1)]))
 
 
-def per_source(probs: np.ndarray, labels: np.ndarray, sources: np.ndarray, threshold: float
-               ) -> dict[str, dict[str, float]]:
+def per_source(
+    probs: np.ndarray, labels: np.ndarray, sources: np.ndarray, threshold: float
+) -> dict[str, dict[str, float]]:
     """Per data source: samples, accuracy, and recall (positive sources) or FPR (negative ones)."""
     out: dict[str, dict[str, float]] = {}
     for s in np.unique(sources):

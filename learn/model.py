@@ -11,7 +11,10 @@ from torch import nn
 from learn.torch_kinematics import CONTACT_FEATURES, TorchKinematics, contact_features
 
 RESIDUAL_TARGETS: tuple[str, ...] = (
-    "log10_residual_pos_m", "log10_residual_rot_rad", "min_distance_m", "rom_margin_rad",
+    "log10_residual_pos_m",
+    "log10_residual_rot_rad",
+    "min_distance_m",
+    "rom_margin_rad",
 )
 
 
@@ -72,8 +75,13 @@ class Normalizer(nn.Module):
 class CheckerNet(nn.Module):
     """Validity logit (the paper's MLP) and standardised residual predictions (a second MLP)."""
 
-    def __init__(self, x_lower: np.ndarray, x_upper: np.ndarray, config: NetConfig,
-                 kinematics: TorchKinematics | None = None) -> None:
+    def __init__(
+        self,
+        x_lower: np.ndarray,
+        x_upper: np.ndarray,
+        config: NetConfig,
+        kinematics: TorchKinematics | None = None,
+    ) -> None:
         super().__init__()
         if (config.features == "contact") != (kinematics is not None):
             raise ValueError("contact features need the scene's kinematics, joint features none")
@@ -88,10 +96,11 @@ class CheckerNet(nn.Module):
 
     def inputs(self, x: torch.Tensor) -> torch.Tensor:
         """The network input of states ``x`` (N, 10) [rad]."""
-        z = self.normalizer(x).to(torch.float32)
+        dtype = self.classifier[0].weight.dtype
+        z = self.normalizer(x).to(dtype)
         if self.kinematics is None:
             return z
-        f = contact_features(self.kinematics, x.to(torch.float64)).to(torch.float32)
+        f = contact_features(self.kinematics, x.to(torch.float64)).to(dtype)
         return torch.cat([z, f], dim=1)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

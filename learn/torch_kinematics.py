@@ -16,16 +16,24 @@ from toolkit.model import JOINT_NAMES, CoupledModel, joint_axis
 class TorchKinematics(torch.nn.Module):
     """World positions of every joint origin and poses of ``grasp_robot`` / ``grasp_human``."""
 
-    def __init__(self, parents: list[int], state_index: list[int], frame_joints: list[int],
-                 placements: np.ndarray, axes: np.ndarray, frame_placements: np.ndarray) -> None:
+    def __init__(
+        self,
+        parents: list[int],
+        state_index: list[int],
+        frame_joints: list[int],
+        placements: np.ndarray,
+        axes: np.ndarray,
+        frame_placements: np.ndarray,
+    ) -> None:
         super().__init__()
         self.parents = [int(p) for p in parents]
         self.state_index = [int(i) for i in state_index]
         self.frame_joints = [int(j) for j in frame_joints]
         self.register_buffer("placements", torch.as_tensor(placements, dtype=torch.float64))
         self.register_buffer("axes", torch.as_tensor(axes, dtype=torch.float64))
-        self.register_buffer("frame_placements",
-                             torch.as_tensor(frame_placements, dtype=torch.float64))
+        self.register_buffer(
+            "frame_placements", torch.as_tensor(frame_placements, dtype=torch.float64)
+        )
 
     @classmethod
     def from_model(cls, model: CoupledModel) -> TorchKinematics:
@@ -45,8 +53,11 @@ class TorchKinematics(torch.nn.Module):
 
     def structure(self) -> dict[str, list[int]]:
         """The non-tensor part, for checkpoints (the tensors are in the state dict)."""
-        return {"parents": self.parents, "state_index": self.state_index,
-                "frame_joints": self.frame_joints}
+        return {
+            "parents": self.parents,
+            "state_index": self.state_index,
+            "frame_joints": self.frame_joints,
+        }
 
     @staticmethod
     def _rotation(axis: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
@@ -66,12 +77,16 @@ class TorchKinematics(torch.nn.Module):
             M = self.placements[k].to(x.dtype)
             T = world[parent] @ M
             R = self._rotation(self.axes[k].to(x.dtype), x[:, self.state_index[k]])
-            T = torch.cat([torch.cat([T[:, :3, :3] @ R, T[:, :3, 3:]], dim=2), T[:, 3:, :]],
-                          dim=1)
+            T = torch.cat([torch.cat([T[:, :3, :3] @ R, T[:, :3, 3:]], dim=2), T[:, 3:, :]], dim=1)
             world.append(T)
         origins = torch.stack([w[:, :3, 3] for w in world[1:]], dim=1)
-        grasp = torch.stack([world[j] @ self.frame_placements[i].to(x.dtype)
-                             for i, j in enumerate(self.frame_joints)], dim=1)
+        grasp = torch.stack(
+            [
+                world[j] @ self.frame_placements[i].to(x.dtype)
+                for i, j in enumerate(self.frame_joints)
+            ],
+            dim=1,
+        )
         return origins, grasp
 
 

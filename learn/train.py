@@ -84,19 +84,23 @@ class TrainResult:
 
 def residual_targets(data: Dataset) -> np.ndarray:
     """The residual predictor's targets (N, 4) in the units of `RESIDUAL_TARGETS`."""
-    return np.stack([
-        np.log10(data.residual_pos_m + 1e-9),
-        np.log10(data.residual_rot_rad + 1e-9),
-        np.clip(data.min_distance_m, -0.5, 0.5),
-        data.rom_margin_rad,
-    ], axis=1)
+    return np.stack(
+        [
+            np.log10(data.residual_pos_m + 1e-9),
+            np.log10(data.residual_rot_rad + 1e-9),
+            np.clip(data.min_distance_m, -0.5, 0.5),
+            data.rom_margin_rad,
+        ],
+        axis=1,
+    )
 
 
-def split_indices(n: int, val_fraction: float, rng: np.random.Generator
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def split_indices(
+    n: int, val_fraction: float, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """Shuffled train and validation indices."""
     perm = rng.permutation(n)
-    n_val = max(1, int(round(val_fraction * n)))
+    n_val = max(1, round(val_fraction * n))
     return perm[n_val:], perm[:n_val]
 
 
@@ -106,15 +110,16 @@ def predict(net: CheckerNet, x: np.ndarray, batch: int = 65536) -> tuple[np.ndar
     probs, res = [], []
     with torch.no_grad():
         for i in range(0, len(x), batch):
-            xb = torch.as_tensor(x[i:i + batch], dtype=torch.float64)
+            xb = torch.as_tensor(x[i : i + batch], dtype=torch.float64)
             logit, _ = net(xb)
             probs.append(torch.sigmoid(logit).numpy())
             res.append(net.residuals(xb).numpy())
     return np.concatenate(probs).astype(float), np.concatenate(res).astype(float)
 
 
-def evaluate(net: CheckerNet, data: Dataset, idx: np.ndarray, thresholds: dict[str, float]
-             ) -> dict[str, Any]:
+def evaluate(
+    net: CheckerNet, data: Dataset, idx: np.ndarray, thresholds: dict[str, float]
+) -> dict[str, Any]:
     """Metrics on samples ``idx``: AUROC, rates at both thresholds, per-source table, residual
     correlations (the predictor's, and the validity probability's with the true residuals)."""
     probs, res = predict(net, data.x[idx])
@@ -125,17 +130,21 @@ def evaluate(net: CheckerNet, data: Dataset, idx: np.ndarray, thresholds: dict[s
         corr[name] = float(np.corrcoef(res[:, j], targets[:, j])[0, 1])
     near = data.source[idx] != "uniform"
     out: dict[str, Any] = {
-        "samples": int(len(idx)),
+        "samples": len(idx),
         "auroc": auroc(probs, labels),
         "residual_predictor_correlation": corr,
         "probability_vs_residual_pos_correlation": float(
-            np.corrcoef(probs[near], data.residual_pos_m[idx][near])[0, 1]),
+            np.corrcoef(probs[near], data.residual_pos_m[idx][near])[0, 1]
+        ),
         "probability_vs_residual_rot_correlation": float(
-            np.corrcoef(probs[near], data.residual_rot_rad[idx][near])[0, 1]),
+            np.corrcoef(probs[near], data.residual_rot_rad[idx][near])[0, 1]
+        ),
     }
     for name, t in thresholds.items():
-        out[name] = {**rates(probs, labels, t).as_dict(),
-                     "per_source": per_source(probs, labels, data.source[idx], t)}
+        out[name] = {
+            **rates(probs, labels, t).as_dict(),
+            "per_source": per_source(probs, labels, data.source[idx], t),
+        }
     return out
 
 
@@ -154,8 +163,9 @@ def train(data: Dataset, config: TrainConfig, progress: bool = True) -> TrainRes
     torch.manual_seed(config.seed)
     train_idx, val_idx = split_indices(len(data), config.val_fraction, rng)
     kin = scene_kinematics(data) if config.features == "contact" else None
-    net = CheckerNet(data.x_lower, data.x_upper,
-                     NetConfig(config.hidden, config.dropout, config.features), kin)
+    net = CheckerNet(
+        data.x_lower, data.x_upper, NetConfig(config.hidden, config.dropout, config.features), kin
+    )
     targets = residual_targets(data)
     mean = targets[train_idx].mean(axis=0)
     std = targets[train_idx].std(axis=0) + 1e-6
@@ -176,7 +186,7 @@ def train(data: Dataset, config: TrainConfig, progress: bool = True) -> TrainRes
         perm = torch.randperm(len(X), generator=gen)
         total = 0.0
         for i in range(0, len(X), config.batch_size):
-            b = perm[i:i + config.batch_size]
+            b = perm[i : i + config.batch_size]
             logit, pred = net(X[b])
             loss = bce(logit, Y[b]) + config.residual_weight * ((pred - T[b]) ** 2).mean()
             opt.zero_grad()
@@ -191,8 +201,17 @@ def train(data: Dataset, config: TrainConfig, progress: bool = True) -> TrainRes
     rec = recall_threshold(probs, labels, config.recall_target)
     thresholds = {"f1": f1.threshold, "recall": rec.threshold}
     metrics = evaluate(net, data, val_idx, thresholds)
-    return TrainResult(net, config, thresholds, metrics, history, train_time, data.digest(),
-                       scene=data.scene, roc=_roc(probs, labels))
+    return TrainResult(
+        net,
+        config,
+        thresholds,
+        metrics,
+        history,
+        train_time,
+        data.digest(),
+        scene=data.scene,
+        roc=_roc(probs, labels),
+    )
 
 
 def _roc(probs: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -201,8 +220,9 @@ def _roc(probs: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return roc_curve(probs, labels)
 
 
-def save_checkpoint(result: TrainResult, path: str | Path, extra: dict[str, Any] | None = None
-                    ) -> Path:
+def save_checkpoint(
+    result: TrainResult, path: str | Path, extra: dict[str, Any] | None = None
+) -> Path:
     """Save weights, bounds, thresholds, config and dataset hash (tensors and plain types only)."""
     path = Path(path)
     payload = {
@@ -214,8 +234,11 @@ def save_checkpoint(result: TrainResult, path: str | Path, extra: dict[str, Any]
         "metrics": json.dumps(result.metrics),
         "extra": json.dumps(extra or {}),
         "scene": result.scene,
-        "kinematics": (json.dumps(result.net.kinematics.structure())
-                       if result.net.kinematics is not None else ""),
+        "kinematics": (
+            json.dumps(result.net.kinematics.structure())
+            if result.net.kinematics is not None
+            else ""
+        ),
     }
     torch.save(payload, path)
     return path
@@ -258,23 +281,35 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         kin = None
         if payload.get("kinematics"):
             st = json.loads(payload["kinematics"])
-            kin = TorchKinematics(st["parents"], st["state_index"], st["frame_joints"],
-                                  sd["kinematics.placements"].numpy(),
-                                  sd["kinematics.axes"].numpy(),
-                                  sd["kinematics.frame_placements"].numpy())
-        net = CheckerNet(lo.numpy(), hi.numpy(),
-                         NetConfig(config.hidden, config.dropout, config.features), kin)
+            kin = TorchKinematics(
+                st["parents"],
+                st["state_index"],
+                st["frame_joints"],
+                sd["kinematics.placements"].numpy(),
+                sd["kinematics.axes"].numpy(),
+                sd["kinematics.frame_placements"].numpy(),
+            )
+        net = CheckerNet(
+            lo.numpy(), hi.numpy(), NetConfig(config.hidden, config.dropout, config.features), kin
+        )
         net.load_state_dict(sd)
         thresholds = {k: float(v) for k, v in payload["thresholds"].items()}
         if not {"f1", "recall"} <= set(thresholds) or not all(
-                0.0 <= t <= 1.0 and math.isfinite(t) for t in thresholds.values()):
+            0.0 <= t <= 1.0 and math.isfinite(t) for t in thresholds.values()
+        ):
             raise ValueError(f"bad thresholds {thresholds}")
     except (KeyError, RuntimeError, ValueError, TypeError) as exc:
         raise CheckpointError(f"{path}: checkpoint does not match the checker ({exc})") from exc
     net.eval()
-    return Checkpoint(net, thresholds, config, str(payload["dataset_sha256"]),
-                      json.loads(payload["metrics"]), json.loads(payload.get("extra", "{}")),
-                      str(payload.get("scene", "")))
+    return Checkpoint(
+        net,
+        thresholds,
+        config,
+        str(payload["dataset_sha256"]),
+        json.loads(payload["metrics"]),
+        json.loads(payload.get("extra", "{}")),
+        str(payload.get("scene", "")),
+    )
 
 
 def plot_roc(result: TrainResult, path: str | Path) -> Path:
@@ -303,25 +338,37 @@ def plot_roc(result: TrainResult, path: str | Path) -> Path:
 
 def format_metrics(metrics: dict[str, Any], paper: bool = True) -> str:
     """A readable table of the per-source metrics at both thresholds (the paper's Table I)."""
-    paper_table = {"projected": "Recall 0.783", "failed_projection": "FPR 0.013",
-                   "hard_negative": "FPR 0.171", "uniform": "FPR 0.000"}
+    paper_table = {
+        "projected": "Recall 0.783",
+        "failed_projection": "FPR 0.013",
+        "hard_negative": "FPR 0.171",
+        "uniform": "FPR 0.000",
+    }
     lines = [f"AUROC {metrics['auroc']:.4f} on {metrics['samples']} validation samples"]
     for name in ("f1", "recall"):
         r = metrics[name]
         lines.append(
             f"[{name} threshold {r['threshold']:.3f}] accuracy {r['accuracy']:.4f}  precision "
-            f"{r['precision']:.4f}  recall {r['recall']:.4f}  FPR {r['fpr']:.4f}")
-        lines.append(f"  {'source':18} {'samples':>8} {'accuracy':>9} {'recall/FPR':>14}"
-                     + (f"  {'paper':>13}" if paper else ""))
+            f"{r['precision']:.4f}  recall {r['recall']:.4f}  FPR {r['fpr']:.4f}"
+        )
+        lines.append(
+            f"  {'source':18} {'samples':>8} {'accuracy':>9} {'recall/FPR':>14}"
+            + (f"  {'paper':>13}" if paper else "")
+        )
         for src, row in r["per_source"].items():
-            rate = (f"recall {row['recall']:.4f}" if "recall" in row
-                    else f"FPR {row['fpr']:.4f}")
-            lines.append(f"  {src:18} {row['samples']:8d} {row['accuracy']:9.4f} {rate:>14}"
-                         + (f"  {paper_table.get(src, ''):>13}" if paper else ""))
+            rate = f"recall {row['recall']:.4f}" if "recall" in row else f"FPR {row['fpr']:.4f}"
+            lines.append(
+                f"  {src:18} {row['samples']:8d} {row['accuracy']:9.4f} {rate:>14}"
+                + (f"  {paper_table.get(src, ''):>13}" if paper else "")
+            )
     corr = metrics["residual_predictor_correlation"]
-    lines.append("residual predictor correlation with truth: "
-                 + ", ".join(f"{k} {v:.3f}" for k, v in corr.items()))
-    lines.append(f"validity probability vs residual correlation (near-manifold samples): pos "
-                 f"{metrics['probability_vs_residual_pos_correlation']:.3f}, rot "
-                 f"{metrics['probability_vs_residual_rot_correlation']:.3f} (paper: -0.529, -0.544)")
+    lines.append(
+        "residual predictor correlation with truth: "
+        + ", ".join(f"{k} {v:.3f}" for k, v in corr.items())
+    )
+    lines.append(
+        f"validity probability vs residual correlation (near-manifold samples): pos "
+        f"{metrics['probability_vs_residual_pos_correlation']:.3f}, rot "
+        f"{metrics['probability_vs_residual_rot_correlation']:.3f} (paper: -0.529, -0.544)"
+    )
     return "\n".join(lines)
