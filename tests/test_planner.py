@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -209,3 +210,22 @@ def test_infeasible_query_fails_within_the_time_limit(supine):
     assert r.planning_time_s < 1.0
     if not r.success:
         assert "time limit" in r.reason and r.path.shape == (0, 10)
+
+
+def test_a_scene_file_other_than_the_built_ins_plans_as_well():
+    path = Path(__file__).parent / "data" / "seated_custom.toml"
+    system = CoupledSystem(path)
+    human = system.scene.human
+    assert human.reduced_range_group == "B" and human.upper_arm_length_m == 0.26
+    assert system.model.x_lower[7] == pytest.approx(np.radians(-30.0 + 32.8))
+    start = system.rest_state()
+    solved = 0
+    for k in range(4):
+        goal = sample_goal(system, np.random.default_rng(3000 + k))
+        r = plan(system, start, goal, seed=k, time_limit_s=5.0)
+        if r.success:
+            solved += 1
+            assert certify_path(system, r.path).ok
+            assert np.all(r.path[:, 6:] >= system.model.x_lower[6:])  # the reduced range holds
+            assert np.all(r.path[:, 6:] <= system.model.x_upper[6:])
+    assert solved >= 3
