@@ -46,8 +46,9 @@ ALL_VARIANTS = (
     Variant("crrtc", "joint", "handshake", sampler="robot"),
     Variant("crrtc", "joint", "dls", sampler="robot"),
     Variant("RRTConnect", "atlas", "dls"),
-    Variant("RRTConnect", "projected", "dls"),
     Variant("RRTConnect", "tangent_bundle", "dls"),
+    Variant("RRTConnect", "projected", "dls"),
+    Variant("RRT", "projected", "dls"),
 )
 
 

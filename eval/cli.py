@@ -204,7 +204,7 @@ def run_dataset(args: argparse.Namespace) -> int:
         for name, st in summary["projection_stats"].items():
             print(
                 f"  {name}: {st['attempts']} attempts, {st['state_invalid']} state-invalid, "
-                f"{st['not_converged']} not converged"
+                f"{st['not_converged']} not converged, {st.get('unreachable', 0)} unreachable"
             )
     return 0
 

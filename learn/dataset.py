@@ -241,7 +241,10 @@ def _run_chunk(chunk: _Chunk, system: CoupledSystem | None = None) -> dict[str, 
         st = stats[name]
         st["attempts"] += 1
         if not r.success:
-            st["not_converged"] += 1
+            # the analytic projector cannot fail to converge: it fails when the robot cannot
+            # reach the arm's grasp (``unreachable``) or only outside its limits
+            key = "not_converged" if r.reason == "not_converged" else "unreachable"
+            st[key] = st.get(key, 0) + 1
         elif system.validity.is_valid(r.x):
             positives.append(r.x)
             rows.append((r.x, "projected", name))

@@ -3,26 +3,38 @@
 The contact constraint becomes an `ob.Constraint` (ambient dimension 10, co-dimension 6) whose
 ``function`` and ``jacobian`` are `toolkit.ContactConstraint`'s and whose ``project`` is one of our
 projectors. `solve_ompl` wraps it in one of OMPL's constrained state spaces and runs one of OMPL's
-geometric planners on it:
+geometric planners on it, stopping at the first exact solution (the path-length objective's cost
+threshold is infinite, so the asymptotically optimal planners do not use up the time limit).
+
+Spaces, and which projector suits which (measured with 5 goals per scene, seeds 1000-1004):
 
 - ``atlas`` (`ob.AtlasStateSpace`): charts anchored at the start and at every goal. Sampling,
-  steering and interpolation go through the charts' own Newton iteration on ``function`` and
-  ``jacobian``; OMPL never calls ``project``, so the ``projector`` argument does not change the
-  search (analytic and dls give the same result for the same seed).
-- ``tangent_bundle`` (`ob.TangentBundleStateSpace`): the same charts, but steering walks on the
-  tangent planes and projects lazily (again with the charts' Newton iteration, never ``project``).
-- ``projected`` (`ob.ProjectedStateSpace`): every sample and every steering step of ``delta`` is
-  projected with our ``project``. Use ``dls`` here: it is a proper Newton-style projection. The
+  steering and interpolation use the charts' own Newton iteration on ``function`` and
+  ``jacobian``; OMPL never calls ``project``, so the projector does not matter (analytic and dls
+  give the same search). RRTConnect: 10/10, 10-45 ms.
+- ``tangent_bundle`` (`ob.TangentBundleStateSpace`): the same charts; steering walks on the
+  tangent planes and projects lazily, again with the charts' Newton iteration, never
+  ``project``. Its walk checks states up to ``epsilon`` off the manifold, so OMPL's validity test
+  here leaves out the contact residual (limits and collisions only). RRTConnect: 10/10, 10-50 ms.
+- ``projected`` (`ob.ProjectedStateSpace`): every sample and every ``delta`` step of steering is
+  projected with our ``project``. An extension succeeds only when the whole walk toward the
+  target does (OMPL's ``interpolate`` returns the start state otherwise); toward a uniform sample,
+  several radians away in the robot's joints, the walk stalls in a local minimum of the distance
+  every time, so RRTConnect never grows its trees (0/10 in 5 s with either projector). Planners
+  that also steer toward the goal work: RRT (goal bias), PRM, KPIECE1, BITstar. ``dls``, a proper
+  Newton-style projection, is the robust choice here (RRT 10/10 in 0.2-0.5 s, PRM 10/10). The
   ``analytic`` projector keeps the arm's angles and re-solves the robot on the branch nearest the
-  seed; it lands exactly on the manifold but is not an orthogonal projection, so a steering step
-  toward a sample mostly moves the arm while the robot's joints follow.
+  seed: exact, and faster (RRT about 25 ms), but not orthogonal, so a step may jump the robot by
+  more than ``lambda * delta`` and end the walk (RRT 8/10, PRM 9/10).
 
-Goals: every state of ``goals`` (the requested goal, then the same arm pose held on other robot
-branches) goes into one `ob.GoalStates`; bidirectional planners root their goal tree at them as
-they sample goals, so the path ends at whichever is reached first.
+Goals: every state of ``goals`` goes into one `ob.GoalStates`; planners sample among them (the
+bidirectional ones root their goal tree at each as they sample it) and the path ends at whichever
+is reached. Planners and their caveats: see `OMPL_PLANNERS`. OMPL's interpolated paths may hold
+states that were never checked (KPIECE1 on ``projected`` gave one colliding waypoint in 20
+queries); the caller certifies every waypoint.
 
 Every callback catches its exceptions (an exception escaping a callback aborts the process under
-the threaded planners). All OMPL objects live in `solve_ompl`'s scope and the callbacks capture no
+the threaded planners). All OMPL objects live in `_solve`'s scope and the callbacks capture no
 OMPL object, so no reference cycle keeps them alive (which would print "nanobind: leaked" at exit).
 """
 
@@ -30,6 +42,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 import ompl.base as ob
@@ -58,6 +71,9 @@ OMPL_PLANNERS: tuple[str, ...] = (
 # space (its informed sampler treats the space as a plain real vector space); LBKPIECE1 runs but
 # never found a path here (0 of 4 supine queries in 5 s, one in 20 s, atlas and tangent bundle).
 # Not bound in OMPL 2.0.1's Python package: LazyPRM, EST, SBL, BiTRRT.
+# Measured on atlas and tangent bundle (10 queries each, 5 s): RRTConnect, RRT, the RRTstar
+# family, BITstar, PRM, PRMstar and KPIECE1 solve nearly all in 0.02-0.2 s; BKPIECE1 in 0.2-5 s;
+# FMT and BFMT sample 1000 states before searching (3-5 s) and often hit a 5 s limit.
 _NO_PLANNER_DATA = frozenset({"BITstar"})  # its getPlannerData leaves a C++ reference cycle
 OMPL_SPACES: tuple[str, ...] = ("atlas", "projected", "tangent_bundle")
 
@@ -78,9 +94,11 @@ class ContactOMPLConstraint(ob.Constraint):
     Attributes:
         projection_calls, projection_successes: How often OMPL called ``project`` and how often
             the projector succeeded.
-        deadline: `time.perf_counter` value after which ``project`` fails at once (set by
-            `solve_ompl` during the search: OMPL checks its time limit only between iterations,
-            and one projected-space extension can take thousands of projections).
+        deadline: `time.perf_counter` value after which ``project`` fails at once and
+            ``function`` returns NaN, so that every projection fails (set by
+            `solve_ompl` for the search only). OMPL checks its time limit only between
+            iterations; without this, one projected-space extension (thousands of projections)
+            or FMT's atlas sampling of 1000 states overran a 0.3 s limit by up to 9 s.
     """
 
     def __init__(
@@ -94,7 +112,13 @@ class ContactOMPLConstraint(ob.Constraint):
         self.deadline = math.inf
 
     def function(self, x: np.ndarray, out: np.ndarray) -> None:
-        """``out[:] = residual(x)``; a large residual if the evaluation fails (never raises)."""
+        """``out[:] = residual(x)``; a large residual if the evaluation fails, NaN once the
+        deadline has passed (never raises)."""
+        if time.perf_counter() > self.deadline:
+            # NaN fails every test |F| <= tol and |F| > tol alike, so OMPL's Newton iterations
+            # stop at once and report failure: atlas sampling loops end (FMT, BFMT, BKPIECE1).
+            out[:] = math.nan
+            return
         try:
             out[:] = self._constraint.residual(np.asarray(x, dtype=float))
         except Exception:  # an exception here would abort the process under threaded planners
@@ -131,7 +155,7 @@ def _make_planner(name: str, si: ob.SpaceInformation) -> ob.Planner:
     return getattr(og, name)(si)
 
 
-def _validity_checker(system: CoupledSystem, contact: bool):
+def _validity_checker(system: CoupledSystem, contact: bool) -> Callable[[ob.State], bool]:
     """OMPL's state validity test: `ValidityChecker.is_valid`, or without the contact test.
 
     The tangent bundle checks states on its tangent planes, up to ``epsilon`` off the manifold,
@@ -172,8 +196,8 @@ def solve_ompl(
     Args:
         system: The scene's coupled system.
         start: A valid start state (10,) [rad].
-        goals: Valid goal states; the first is the requested goal, the others hold its arm pose on
-            other robot branches. All of them become one `ob.GoalStates`.
+        goals: Valid goal states; the first is the requested goal, any others hold its arm pose
+            at other robot angles. All of them become one `ob.GoalStates`.
         planner: One of `OMPL_PLANNERS`.
         space: One of `OMPL_SPACES` (see the module docstring for which projector suits which).
         projector: Behind the constraint's ``project`` (only the ``projected`` space calls it).

@@ -91,9 +91,16 @@ def test_atlas_rrtconnect_plan_is_certified(supine: CoupledSystem) -> None:
 def test_solve_ompl_returns_the_raw_path(supine: CoupledSystem) -> None:
     x0 = supine.rest_state()
     g = sample_goal(supine, np.random.default_rng(1000))
-    r = solve_ompl(supine, x0, [g], planner="RRTConnect", space="tangent_bundle",
-                   projector=supine.projector("analytic"), rng=np.random.default_rng(0),
-                   time_limit_s=10)
+    r = solve_ompl(
+        supine,
+        x0,
+        [g],
+        planner="RRTConnect",
+        space="tangent_bundle",
+        projector=supine.projector("analytic"),
+        rng=np.random.default_rng(0),
+        time_limit_s=10,
+    )
     assert r.success, r.reason
     assert r.path.ndim == 2 and r.path.shape[1] == 10
     np.testing.assert_allclose(r.path[0], x0, atol=1e-9)
@@ -103,8 +110,11 @@ def test_solve_ompl_returns_the_raw_path(supine: CoupledSystem) -> None:
 
 def test_unknown_planner_or_space_raises(supine: CoupledSystem) -> None:
     x0 = supine.rest_state()
-    kw = {"projector": supine.projector("analytic"), "rng": np.random.default_rng(0),
-          "time_limit_s": 1.0}
+    kw = {
+        "projector": supine.projector("analytic"),
+        "rng": np.random.default_rng(0),
+        "time_limit_s": 1.0,
+    }
     with pytest.raises(UnknownNameError) as e:
         solve_ompl(supine, x0, [x0], planner="NoSuchPlanner", space="atlas", **kw)
     assert e.value.known == OMPL_PLANNERS
@@ -133,8 +143,14 @@ for planner, space, t in [('RRTConnect', 'atlas', 10), ('PRM', 'tangent_bundle',
 
 
 def test_no_nanobind_leak_at_exit() -> None:
-    proc = subprocess.run([sys.executable, "-c", LEAK_SCRIPT], capture_output=True, text=True,
-                          cwd=REPO, timeout=120, check=False)
+    proc = subprocess.run(
+        [sys.executable, "-c", LEAK_SCRIPT],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=120,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr
     assert "leaked" not in proc.stderr, proc.stderr
     lines = proc.stdout.split("\n")
