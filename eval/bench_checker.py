@@ -40,6 +40,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--thresholds", nargs="+", default=["f1", "recall"])
     ap.add_argument("--time-limit", type=float, default=10.0)
     ap.add_argument("--goal-seed", type=int, default=1000)
+    ap.add_argument(
+        "--no-direct",
+        action="store_true",
+        help="skip the planner's first direct start-goal connection, so that every "
+        "plan samples and the checker is consulted",
+    )
     ap.add_argument("--json")
     args = ap.parse_args(argv)
     system = CoupledSystem(args.scene)
@@ -58,7 +64,9 @@ def main(argv: list[str] | None = None) -> int:
                         goal,
                         seed=i,
                         time_limit_s=args.time_limit,
-                        options=CRRTConnectOptions(checker_mode=mode),
+                        options=CRRTConnectOptions(
+                            checker_mode=mode, try_direct=not args.no_direct
+                        ),
                         checker=checker,
                     )
                     ok += r.success

@@ -398,5 +398,6 @@ class CoupledModel:
         return float(d[k]), self.pairs[k]
 
     def human_clearance(self, x: np.ndarray) -> float:
-        """Smallest distance between the arm's capsules and the body or furniture [m]."""
+        """Smallest distance between the arm's capsules and the scene's obstacles [m] (body,
+        furniture and the robot's mount)."""
         return float(self.distances(x, self.human_environment_pairs).min())
