@@ -49,6 +49,15 @@ def _joint_axis(joint: object) -> np.ndarray:
     raise NotImplementedError(f"joint type {name} is not supported (only revolute joints)")
 
 
+def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of (N, 3) arrays (cheaper than `np.cross` for small rows)."""
+    out = np.empty_like(u)
+    out[:, 0] = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
+    out[:, 1] = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
+    out[:, 2] = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+    return out
+
+
 def _skew(a: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
 
@@ -90,7 +99,7 @@ def log6_linear(w: np.ndarray, theta: np.ndarray, p: np.ndarray) -> np.ndarray:
     alpha = np.where(small, 1.0 - t2 / 12.0 - t2 * t2 / 720.0, th * half_cot)
     beta = np.where(small, 1.0 / 12.0 + t2 / 720.0, 1.0 / (th * th) - half_cot / th)
     wp = np.einsum("ni,ni->n", w, p)
-    return alpha[:, None] * p - 0.5 * np.cross(w, p) + (beta * wp)[:, None] * w
+    return alpha[:, None] * p - 0.5 * _cross(w, p) + (beta * wp)[:, None] * w
 
 
 @dataclass(frozen=True)
@@ -127,12 +136,15 @@ class IKResult:
         pos_error_m: Final position error norms (N,) [m].
         rot_error_rad: Final orientation error norms (N,) [rad].
         iterations: Iterations run (the same for the whole batch).
+        R, p: World rotation (N, 3, 3) and position (N, 3) [m] of the frame at ``q``.
     """
 
     q: np.ndarray
     pos_error_m: np.ndarray
     rot_error_rad: np.ndarray
     iterations: int
+    R: np.ndarray
+    p: np.ndarray
 
 
 class BatchedKinematics:
@@ -298,7 +310,7 @@ class BatchedKinematics:
         for j in frame.chain:
             Rk, pk = poses[j]
             a = (Rk.reshape(-1, 3) @ self._joint_by_id[j].axis).reshape(-1, 3)
-            cols.append(np.concatenate([np.cross(a, pf - pk), a], axis=-1))
+            cols.append(np.concatenate([_cross(a, pf - pk), a], axis=-1))
         return Rf, pf, np.stack(cols, axis=-1)
 
     # -- local inverse kinematics ----------------------------------------------------------------
@@ -313,6 +325,8 @@ class BatchedKinematics:
         damping: float,
         tol_pos_m: float,
         tol_rot_rad: float,
+        evaluate_last: bool = True,
+        step_tol_rad: float = 0.0,
     ) -> IKResult:
         x = np.array(np.atleast_2d(x), dtype=float)
         cols = np.array([self._joint_by_id[j].column for j in frame.chain])
@@ -320,20 +334,26 @@ class BatchedKinematics:
         w = np.array([1.0, 1.0, 1.0, *(3 * [orientation_weight_m])])  # [1, m/rad]
         eye = damping * np.eye(len(cols))
         it = 0
+        last_step = np.inf
         while True:
             Rf, pf, J = self.frame_jacobian(x, frame)
             e_p = p_target - pf
             e_r, theta = log3(R_target @ np.swapaxes(Rf, 1, 2))
             pos = np.linalg.norm(e_p, axis=-1)
-            if it == iterations or (np.all(pos <= tol_pos_m) and np.all(theta <= tol_rot_rad)):
-                return IKResult(x[:, cols].copy(), pos, theta, it)
+            converged = np.all(pos <= tol_pos_m) and np.all(theta <= tol_rot_rad)
+            if it == iterations or converged or last_step < step_tol_rad:
+                return IKResult(x[:, cols].copy(), pos, theta, it, Rf, pf)
             Jw = w[None, :, None] * J
             ew = w * np.concatenate([e_p, e_r], axis=-1)
             A = np.swapaxes(Jw, 1, 2) @ Jw + eye
             b = np.einsum("nki,nk->ni", Jw, ew)
             dq = np.linalg.solve(A, b[..., None])[..., 0]
-            x[:, cols] = np.clip(x[:, cols] + dq, lo, hi)
+            new = np.clip(x[:, cols] + dq, lo, hi)
+            last_step = float(np.abs(new - x[:, cols]).max())
+            x[:, cols] = new
             it += 1
+            if it == iterations and not evaluate_last:  # errors and pose from before this step
+                return IKResult(x[:, cols].copy(), pos, theta, it, Rf, pf)
 
     def human_ik(
         self,
@@ -345,14 +365,16 @@ class BatchedKinematics:
         damping: float = 1e-4,
         tol_pos_m: float = 1e-9,
         tol_rot_rad: float = 1e-9,
+        step_tol_rad: float = 0.0,
     ) -> IKResult:
         """Arm angles whose ``grasp_human`` best matches the targets, within the range of motion.
 
         Damped least squares on ``q_H`` from ``x[:, 6:]`` (the robot angles are ignored): the
         error is ``[p_t - p, w_o log3(R_t R^T)]`` in world axes with the orientation weighted by
         ``orientation_weight_m`` [m/rad] (position first, as `HandshakeProjector.human_ik`); every
-        step is clipped to the range of motion. Stops after ``iterations`` or when every state of
-        the batch is within both tolerances.
+        step is clipped to the range of motion. Stops after ``iterations``, when every state of
+        the batch is within both tolerances, or when the last step moved no angle by more than
+        ``step_tol_rad`` (a target the arm cannot reach exactly).
 
         Args:
             x: States (N, 10) [rad]; ``x[:, 6:]`` is the initial guess.
@@ -368,6 +390,7 @@ class BatchedKinematics:
             damping,
             tol_pos_m,
             tol_rot_rad,
+            step_tol_rad=step_tol_rad,
         )
 
     def robot_ik(
@@ -380,11 +403,14 @@ class BatchedKinematics:
         damping: float = 1e-6,
         tol_pos_m: float = 1e-9,
         tol_rot_rad: float = 1e-9,
+        evaluate_last: bool = True,
     ) -> IKResult:
         """Robot angles whose ``grasp_robot`` matches the targets, near ``x[:, :6]``, in limits.
 
         The same damped least squares as `human_ik`, on the 6 robot joints: a local re-solve
-        (it stays on the branch of the initial guess), not the closed form of `RobotIK`.
+        (it stays on the branch of the initial guess), not the closed form of `RobotIK`. With
+        ``evaluate_last=False`` the kinematics are not evaluated after the last step (the errors,
+        ``R`` and ``p`` returned are those before it), which saves one pass in rollouts.
         """
         return self._dls(
             x,
@@ -396,6 +422,7 @@ class BatchedKinematics:
             damping,
             tol_pos_m,
             tol_rot_rad,
+            evaluate_last,
         )
 
     # -- contact residual ------------------------------------------------------------------------

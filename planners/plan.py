@@ -13,7 +13,7 @@ from toolkit import CoupledSystem, ProjectionError, StateError, UnknownNameError
 from toolkit.robot_ik import branch_flags
 from toolkit.validity import MemoizedValidity
 
-OWN_PLANNERS: tuple[str, ...] = ("crrtc",)
+OWN_PLANNERS: tuple[str, ...] = ("crrtc", "mppi")
 OWN_SPACES: tuple[str, ...] = ("chart", "joint")
 GOAL_MODES: tuple[str, ...] = ("arm", "state")
 
@@ -145,6 +145,15 @@ def plan(
                             checker=checker)
         crrtc.allow_wrap = goal_mode == "arm"
         search = crrtc.solve(x0, goals, rng, time_limit_s)
+    elif planner == "mppi":
+        from planners.mppi import MPPIOptions, MPPIPlanner
+
+        space = space or "joint"
+        if space != "joint":
+            raise UnknownNameError("space for mppi", space, ("joint",))
+        mppi_options = options if isinstance(options, MPPIOptions) else None
+        mppi = MPPIPlanner(system, system.projector(projector), mppi_options, validity=memo)
+        search = mppi.solve(x0, goals, rng, time_limit_s)
     else:
         from planners.ompl_adapter import solve_ompl
 

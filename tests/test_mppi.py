@@ -1,0 +1,141 @@
+"""MPPI baseline: clamped dynamics, batched kinematics in the loop, convergence, certification."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from planners import certify_path, plan, sample_goal
+from planners.mppi import MPPIOptions, MPPIPlanner
+from toolkit import CoupledSystem, UnknownNameError
+
+SMALL = MPPIOptions(samples=64)
+
+
+def easy_goal(system: CoupledSystem) -> np.ndarray:
+    """The rest pose with the shoulder moved 10 degrees (flexion, abduction), robot following."""
+    start = system.rest_state()
+    q_H = start[6:] + np.radians([10.0, 10.0, 0.0, 0.0])
+    T = system.model.transform_grasp_human_to_world(np.concatenate([start[:6], q_H]))
+    q_R = system.ik.same_branch(T.homogeneous, start[:6])
+    goal = np.concatenate([q_R, q_H])
+    assert system.is_valid(goal)
+    return goal
+
+
+def test_options_are_checked():
+    with pytest.raises(ValueError):
+        MPPIOptions(samples=1)
+    with pytest.raises(ValueError):
+        MPPIOptions(action_smoothing=0.0)
+    with pytest.raises(UnknownNameError):
+        MPPIOptions(goal_metric="task")
+
+
+@pytest.mark.parametrize("scene", ["supine", "seated"])
+def test_rollouts_respect_control_bounds_and_limits(scene, request):
+    system: CoupledSystem = request.getfixturevalue(scene)
+    m = system.model
+    planner = MPPIPlanner(system, options=SMALL)
+    rng = np.random.default_rng(0)
+    x = system.rest_state()
+    # one iteration: nominal controls within the bound, every rollout state within the limits
+    U = rng.uniform(-0.2, 0.2, (8, 6))  # a nominal beyond the bound is clipped
+    U_new, nominal, *_ = planner.iterate(x, np.clip(U, -0.05, 0.05), x, rng)
+    assert np.abs(U_new).max() <= SMALL.control_limit_rad
+    assert np.array_equal(nominal[0], x)
+    states, _, _ = planner.rollout(x, rng.uniform(-0.05, 0.05, (64, 8, 6)))
+    flat = states.reshape(-1, 10)
+    assert np.all(flat >= m.x_lower - 1e-12) and np.all(flat <= m.x_upper + 1e-12)
+    # even absurd increments leave the robot within its limits and the arm within its ROM
+    wild = np.repeat(x[None], 50, axis=0)
+    out, _, _ = planner.dynamics(wild, rng.uniform(-10.0, 10.0, (50, 6)), 3, 1)
+    assert np.all(out >= m.x_lower - 1e-12) and np.all(out <= m.x_upper + 1e-12)
+    # an executed command is clipped to the control limit first
+    big = np.array([0.3, -0.3, 0.2, -0.2, 0.1, -0.1])
+    a, _ = planner.execute(x, big)
+    b, _ = planner.execute(x, np.clip(big, -0.05, 0.05))
+    assert a is not None and b is not None and np.array_equal(a[-1], b[-1])
+
+
+def test_rollout_states_match_pinocchio_and_stay_near_the_manifold(supine):
+    m = supine.model
+    planner = MPPIPlanner(supine, options=SMALL)
+    rng = np.random.default_rng(1)
+    x = supine.rest_state()
+    states, e_pos, _ = planner.rollout(x, rng.uniform(-0.02, 0.02, (6, 10, 6)))
+    flat = states.reshape(-1, 10)
+    T_r = planner.kinematics.transform_grasp_robot_to_world(flat)
+    T_h = planner.kinematics.transform_grasp_human_to_world(flat)
+    for i, y in enumerate(flat):
+        pin.framesForwardKinematics(m.model, m.data, m.q_from_x(y))
+        assert np.abs(m.data.oMf[m.frame_grasp_robot].homogeneous - T_r[i]).max() < 1e-9
+        assert np.abs(m.data.oMf[m.frame_grasp_human].homogeneous - T_h[i]).max() < 1e-9
+    # the arm follows small robot increments: the rollouts stay close to the contact manifold
+    pos, _ = planner.kinematics.contact_error(flat)
+    assert pos.max() < 5e-3 and e_pos.max() < 0.02
+
+
+@pytest.mark.parametrize("scene", ["supine", "seated"])
+def test_iterations_lower_the_cost_of_a_poor_nominal(scene, request):
+    system: CoupledSystem = request.getfixturevalue(scene)
+    planner = MPPIPlanner(system, options=SMALL)
+    x, goal = system.rest_state(), easy_goal(system)
+    rng = np.random.default_rng(2)
+    U = -planner.nominal_controls(x, planner.reference_path(x, goal), 10)  # away from the goal
+    costs = []
+    for _ in range(8):
+        U, _, cost, _, _ = planner.iterate(x, U, goal, rng)
+        costs.append(cost)
+    assert costs[-1] < 0.9 * costs[0]
+    assert all(b <= 1.01 * a for a, b in itertools.pairwise(costs))
+
+
+def test_easy_query_distance_decreases_and_goal_is_reached(supine):
+    goal = easy_goal(supine)
+    options = dataclasses.replace(SMALL, replan_every_steps=1, reference_waypoints=2)
+    planner = MPPIPlanner(supine, options=options)
+    result = planner.solve(supine.rest_state(), [goal], np.random.default_rng(0), 20.0)
+    assert result.success, result.reason
+    distance = [h.distance for h in planner.history]
+    assert len(distance) >= 3
+    assert all(b < a for a, b in itertools.pairwise(distance))
+    assert np.array_equal(result.path[-1], goal)  # the final approach reached the goal itself
+    assert certify_path(supine, result.path).ok
+
+
+@pytest.mark.parametrize("scene", ["supine", "seated"])
+def test_plan_with_mppi_is_certified_and_deterministic(scene, request):
+    system: CoupledSystem = request.getfixturevalue(scene)
+    start, goal = system.rest_state(), easy_goal(system)
+    runs = [
+        plan(system, start, goal, planner="mppi", options=SMALL, seed=3, time_limit_s=20.0)
+        for _ in range(2)
+    ]
+    r = runs[0]
+    assert r.success, r.reason
+    assert r.planner == "mppi" and r.space == "joint" and r.tree_sizes == ()
+    cert = certify_path(system, r.path)
+    assert cert.ok and cert.max_step_rad <= system.scene.tolerances.max_step_rad + 1e-9
+    assert np.allclose(r.path[0], start) and np.allclose(r.path[-1], goal)
+    assert r.max_contact_pos_error_m < 1e-6
+    assert np.array_equal(r.path, runs[1].path)
+    assert r.to_json()["stats"]["iterations"] >= 1
+
+
+def test_plan_rejects_other_spaces_for_mppi(supine):
+    start = supine.rest_state()
+    with pytest.raises(UnknownNameError):
+        plan(supine, start, easy_goal(supine), planner="mppi", space="chart")
+
+
+def test_a_table_ii_query_at_the_default_settings(supine):
+    """The paper's protocol (rest pose to a sampled goal) with K = 500 and every default."""
+    goal = sample_goal(supine, np.random.default_rng(1002))
+    r = plan(supine, supine.rest_state(), goal, planner="mppi", seed=2, time_limit_s=30.0)
+    assert r.success, r.reason
+    assert certify_path(supine, r.path).ok
