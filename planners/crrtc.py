@@ -251,7 +251,8 @@ class CRRTConnect:
         if mode == "off":
             return target
         if mode == "bias":
-            cands = [target] + [self._sample(rng, near) for _ in range(self.options.bias_candidates - 1)]
+            extra = self.options.bias_candidates - 1
+            cands = [target] + [self._sample(rng, near) for _ in range(extra)]
             projected = [p for c in cands if c is not None
                          and (p := self._project_sample(c, near)) is not None]
             if not projected:
@@ -284,7 +285,9 @@ class CRRTConnect:
         seed = target.copy()
         if self.options.steer == "chart":
             seed[:6] = near[:6]
-        return self._project(seed) if self.options.steer == "joint" else self._project_analytic(seed)
+        if self.options.steer == "joint":
+            return self._project(seed)
+        return self._project_analytic(seed)
 
     def _project_analytic(self, x: np.ndarray) -> np.ndarray | None:
         self.projection_calls += 1
