@@ -45,10 +45,17 @@ def _add_plan(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--goal", help="goal state: 10 comma-separated angles [rad] (default: sampled)")
     p.add_argument("--goal-seed", type=int, help="seed of the goal sampler (default: --seed)")
     p.add_argument("--goal-mode", default="arm", help="arm (any robot branch) or state (exact)")
-    p.add_argument("--planner", default="crrtc", help="crrtc or an OMPL planner (RRTConnect, ...)")
+    p.add_argument(
+        "--planner", default="crrtc", help="crrtc, mppi, or an OMPL planner (RRTConnect, ...)"
+    )
     p.add_argument("--space", help="crrtc: chart|joint; OMPL: atlas|projected|tangent_bundle")
     p.add_argument("--projector", default="analytic", help="|".join(PROJECTOR_NAMES))
-    p.add_argument("--time-limit", type=float, default=10.0, help="search time limit [s]")
+    p.add_argument(
+        "--time-limit",
+        type=float,
+        default=None,
+        help="search time limit [s] (default: 30 for mppi, else 10)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout, only")
     p.add_argument("-o", "--output", help="also write the JSON result to this file")
     p.add_argument("--checker", help="learned-checker checkpoint (from m4c train)")
@@ -137,6 +144,8 @@ def run_plan(args: argparse.Namespace) -> int:
         goal_seed = args.seed if args.goal_seed is None else args.goal_seed
         ref = system.model.check_state(start, "start")
         goal = sample_goal(system, np.random.default_rng(goal_seed), reference=ref)
+    if args.time_limit is None:
+        args.time_limit = 30.0 if args.planner == "mppi" else 10.0
     if not (math.isfinite(args.time_limit) and args.time_limit > 0):
         raise StateError(
             f"must be a positive number of seconds, got {args.time_limit}", "--time-limit"

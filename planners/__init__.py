@@ -1,7 +1,8 @@
-"""Planners on the contact manifold: Constraint-RRTConnect (ours and OMPL's)."""
+"""Planners on the contact manifold: Constraint-RRTConnect (ours and OMPL's) and MPPI."""
 
 from planners.crrtc import CRRTConnect, CRRTConnectOptions, SearchResult
 from planners.goals import sample_goal, start_state
+from planners.mppi import MPPIOptions, MPPIPlanner
 from planners.plan import GOAL_MODES, goal_alternatives, plan, planner_names
 from planners.result import Certification, PlanResult, certify_path, densify_path
 
@@ -10,6 +11,8 @@ __all__ = [
     "CRRTConnect",
     "CRRTConnectOptions",
     "Certification",
+    "MPPIOptions",
+    "MPPIPlanner",
     "PlanResult",
     "SearchResult",
     "certify_path",

@@ -25,28 +25,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from toolkit.model import CoupledModel
+from toolkit.model import CoupledModel, joint_axis
 
-_AXES = {
-    "JointModelRX": (1.0, 0.0, 0.0),
-    "JointModelRY": (0.0, 1.0, 0.0),
-    "JointModelRZ": (0.0, 0.0, 1.0),
-}
 _SMALL_SIN = 1e-4  # below this sin(theta) (theta < pi/2), log3 uses its Taylor series
 _SMALL_THETA2 = 1e-4  # below this theta^2, the log6 coefficients use their Taylor series
 ROBOT = slice(0, 6)
 HUMAN = slice(6, 10)
-
-
-def _joint_axis(joint: object) -> np.ndarray:
-    """Unit rotation axis of a revolute joint model, in the joint's frame."""
-    name = joint.shortname()  # type: ignore[attr-defined]
-    if name in _AXES:
-        return np.array(_AXES[name])
-    if name == "JointModelRevoluteUnaligned":
-        axis = np.asarray(joint.extract().axis, dtype=float)  # type: ignore[attr-defined]
-        return axis / np.linalg.norm(axis)
-    raise NotImplementedError(f"joint type {name} is not supported (only revolute joints)")
 
 
 def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -164,7 +148,7 @@ class BatchedKinematics:
             jm = pm.joints[j]
             if jm.nq != 1:
                 raise NotImplementedError(f"joint {pm.names[j]} has nq={jm.nq}")
-            a = _joint_axis(jm)
+            a = joint_axis(jm)
             pl = pm.jointPlacements[j]
             joints.append(
                 _Joint(

@@ -1,11 +1,11 @@
 """A cheap, conservative, batched stand-in for the coal distances of the coupled model.
 
 Bodies become capsules: each UR5 collision mesh is cut into up to three pieces along its principal
-axis (every triangle goes to the piece holding its centroid, the number of pieces that gives the
-smallest total volume wins) and each piece is bounded by the capsule along the principal axis with
-the smallest radius that covers all its triangles' vertices; the gripper cylinder is bounded by the
-capsule on its axis; the arm's capsules are taken exactly. Each capsule thus contains its part of
-the body. Distances, per primitive pair:
+axis (every triangle goes to the piece holding its centroid; a further piece is used when it saves
+at least 10 % of the total capsule volume), and each piece is bounded by the smallest capsule,
+along one of the piece's three principal axes, that covers all its triangles' vertices; the
+gripper cylinder is bounded by the capsule on its axis; the arm's capsules are taken exactly. Each
+capsule thus contains its part of the body. Distances, per primitive pair:
 
 - capsule to capsule (robot self-pairs, robot to arm): exact segment-to-segment distance minus
   both radii;
@@ -16,9 +16,10 @@ the body. Distances, per primitive pair:
 
 The proxy distance of a collision pair that `CoupledModel` checks is the smallest over its
 primitive pairs. Since the proxy bodies contain the real ones, a proxy distance never exceeds
-coal's (it is smaller by the bounding slack, up to a few centimetres on the bulkier UR5 links);
-it is negative inside. The MPPI costs and the vector field use the proxy; executed states are
-still checked against the full meshes.
+coal's (it is smaller by the bounding slack: 1 cm at the median, a few centimetres on the bulkier
+UR5 links); it is negative inside. With a cutoff, primitive pairs whose bounding spheres are
+farther apart than it keep that cheap lower bound instead (`CollisionProxy.clearance`). The MPPI
+costs and the vector field use the proxy; executed states are still checked against the meshes.
 """
 
 from __future__ import annotations

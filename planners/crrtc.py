@@ -244,8 +244,9 @@ class CRRTConnect:
     def _count(self, key: str, n: float = 1) -> None:
         self.checker_stats[key] = self.checker_stats.get(key, 0) + n
 
-    def _checked_target(self, target: np.ndarray, near: np.ndarray,
-                        rng: np.random.Generator) -> np.ndarray | None:
+    def _checked_target(
+        self, target: np.ndarray, near: np.ndarray, rng: np.random.Generator
+    ) -> np.ndarray | None:
         """The sample after the checker mode's treatment, or None when it is rejected."""
         mode = self.options.checker_mode
         if mode == "off":
@@ -253,8 +254,11 @@ class CRRTConnect:
         if mode == "bias":
             extra = self.options.bias_candidates - 1
             cands = [target] + [self._sample(rng, near) for _ in range(extra)]
-            projected = [p for c in cands if c is not None
-                         and (p := self._project_sample(c, near)) is not None]
+            projected = [
+                p
+                for c in cands
+                if c is not None and (p := self._project_sample(c, near)) is not None
+            ]
             if not projected:
                 return None
             probs = self.checker.probability(np.array(projected))  # type: ignore[union-attr]

@@ -117,7 +117,7 @@ class MPPIOptions:
         weight_goal: Goal convergence weight [cost/rad].
         goal_metric: Distance of the goal convergence cost and the horizon: ``robot`` (the
             robot's 6 joints, the original's state) or ``state`` (all 10 angles).
-        weight_path_length: Path length weight [cost/rad].
+        weight_path_length: Path length weight [cost per rad of realized robot joint motion].
         weight_collision: Collision weight [cost/step].
         collision_threshold_m: Collision threshold ``d_0`` [m].
         collision_cutoff_m: Pairs whose bounding spheres are farther apart than this count with

@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 
 from planners.crrtc import CRRTConnect, CRRTConnectOptions, SearchResult, StateChecker
+from planners.mppi import MPPIOptions
 from planners.result import PlanResult, certify_path, densify_path
 from toolkit import CoupledSystem, ProjectionError, StateError, UnknownNameError
 from toolkit.robot_ik import branch_flags
@@ -91,7 +92,7 @@ def plan(
     time_limit_s: float = 10.0,
     seed: int = 0,
     goal_mode: str = "arm",
-    options: CRRTConnectOptions | None = None,
+    options: CRRTConnectOptions | MPPIOptions | None = None,
     checker: StateChecker | None = None,
 ) -> PlanResult:
     """Plan from ``start`` to ``goal`` and certify every waypoint of the returned path.
@@ -141,12 +142,13 @@ def plan(
         if space not in OWN_SPACES:
             raise UnknownNameError("space for crrtc", space, OWN_SPACES)
         opts = replace(options or CRRTConnectOptions(), steer=space)
-        crrtc = CRRTConnect(system, system.projector(projector), opts, validity=memo,
-                            checker=checker)
+        crrtc = CRRTConnect(
+            system, system.projector(projector), opts, validity=memo, checker=checker
+        )
         crrtc.allow_wrap = goal_mode == "arm"
         search = crrtc.solve(x0, goals, rng, time_limit_s)
     elif planner == "mppi":
-        from planners.mppi import MPPIOptions, MPPIPlanner
+        from planners.mppi import MPPIPlanner
 
         space = space or "joint"
         if space != "joint":

@@ -10,6 +10,8 @@ with ``d`` the clearance [m] of the state reached by commanding ``q_R`` (the arm
 ``d_0`` the collision threshold, ``w_a`` the attractive and ``w_r`` the repulsive weight. One step
 is ``dq_R = -k dt grad(phi)``, its norm capped at the maximum speed. The attractive gradient is
 analytic; the clearance's is a central difference over the 6 robot joints, evaluated in one batch.
+Control points and clearance come from `CollisionProxy` (its capsules' end points, its smallest
+pair distance), where the original used points on the robot's meshes and a point-cloud SDF.
 """
 
 from __future__ import annotations
