@@ -180,9 +180,10 @@ class CRRTConnect:
     def _valid(self, x: np.ndarray) -> bool:
         return self.validity.is_valid(x).valid
 
-    def _project(self, x: np.ndarray) -> np.ndarray | None:
+    def _project(self, x: np.ndarray, projector: Projector | None = None) -> np.ndarray | None:
+        """Project with ``projector`` (default: the planner's), counting calls and successes."""
         self.projection_calls += 1
-        r = self.projector.project(x)
+        r = (self.projector if projector is None else projector).project(x)
         if r.success:
             self.projection_successes += 1
             return r.x
@@ -291,15 +292,7 @@ class CRRTConnect:
             seed[:6] = near[:6]
         if self.options.steer == "joint":
             return self._project(seed)
-        return self._project_analytic(seed)
-
-    def _project_analytic(self, x: np.ndarray) -> np.ndarray | None:
-        self.projection_calls += 1
-        r = self._analytic.project(x)
-        if r.success:
-            self.projection_successes += 1
-            return r.x
-        return None
+        return self._project(seed, self._analytic)
 
     def _steer_joint(
         self, start: np.ndarray, target: np.ndarray, max_dist: float
