@@ -141,7 +141,7 @@ class BatchedKinematics:
     def __init__(self, model: CoupledModel) -> None:
         self.model = model
         pm = model.model
-        column_of_idx_q = {int(idx): k for k, idx in enumerate(model._q_index)}
+        column_of_idx_q = {int(idx): k for k, idx in enumerate(model.q_index)}
         self.njoints = pm.njoints
         joints: list[_Joint] = []
         for j in range(1, pm.njoints):

@@ -44,7 +44,7 @@ def _rot_axis(axis: np.ndarray, q: ca.SX) -> ca.SX:
 def _frame_pose(cm: CoupledModel, frame_id: int, x: ca.SX) -> tuple[ca.SX, ca.SX]:
     """World rotation (3x3) and translation (3x1) [m] of a Pinocchio frame as SX of ``x``."""
     model = cm.model
-    q_of_idx = {int(idx): k for k, idx in enumerate(cm._q_index)}
+    q_of_idx = {int(idx): k for k, idx in enumerate(cm.q_index)}
     frame = model.frames[frame_id]
     chain = []
     j = frame.parentJoint
@@ -149,7 +149,7 @@ def casadi_functions(
         `casadi.Function`, each with the one input ``"x"`` (10,) [rad].
     """
     cm = _coupled_model(system_or_scene)
-    n = len(cm._q_index)
+    n = len(cm.q_index)
     x = ca.SX.sym("x", n)
     R_r, p_r = _frame_pose(cm, cm.frame_grasp_robot, x)
     R_h, p_h = _frame_pose(cm, cm.frame_grasp_human, x)

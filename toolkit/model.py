@@ -258,6 +258,11 @@ class CoupledModel:
         return np.asarray(q)[self._q_index].copy()
 
     @property
+    def q_index(self) -> np.ndarray:
+        """Position of each state coordinate in Pinocchio's configuration vector."""
+        return self._q_index.copy()
+
+    @property
     def v_index(self) -> np.ndarray:
         """Column of each state coordinate in Pinocchio's velocity space (all joints are 1-DOF)."""
         return np.array([self.model.joints[self.model.getJointId(n)].idx_v for n in JOINT_NAMES])
