@@ -92,6 +92,11 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pos-weight", type=float, default=None, help="default: negatives/positives")
     p.add_argument("--recall-target", type=float, default=d.recall_target)
     p.add_argument("--features", default=d.features, help="joints (the paper) or contact")
+    p.add_argument(
+        "--hidden",
+        default=",".join(str(h) for h in d.hidden),
+        help="hidden layer sizes, comma-separated (the paper: 128,128,64)",
+    )
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--roc", help="also write the ROC curve to this PNG")
     p.add_argument("--metrics", help="also write the metrics to this JSON file")
@@ -218,6 +223,16 @@ def run_dataset(args: argparse.Namespace) -> int:
     return 0
 
 
+def _hidden(text: str) -> tuple[int, ...]:
+    try:
+        sizes = tuple(int(v) for v in text.split(","))
+    except ValueError as exc:
+        raise StateError(f"expected comma-separated integers, got {text!r}", "--hidden") from exc
+    if not sizes or min(sizes) < 1:
+        raise StateError(f"layer sizes must be positive, got {text!r}", "--hidden")
+    return sizes
+
+
 def run_train(args: argparse.Namespace) -> int:
     from learn.dataset import Dataset
     from learn.train import TrainConfig, format_metrics, plot_roc, save_checkpoint, train
@@ -231,6 +246,7 @@ def run_train(args: argparse.Namespace) -> int:
         pos_weight=args.pos_weight,
         recall_target=args.recall_target,
         features=args.features,
+        hidden=_hidden(args.hidden),
         seed=args.seed,
     )
     result = train(data, config, progress=True)
