@@ -184,6 +184,7 @@ class _Chunk:
     hard: int
     uniform: int
     seed: np.random.SeedSequence
+    hard_sigma_rad: float
 
 
 _worker_system: CoupledSystem | None = None
@@ -257,12 +258,12 @@ def _run_chunk(chunk: _Chunk, system: CoupledSystem | None = None) -> dict[str, 
     hard = 0
     while hard < chunk.hard:
         base = positives[int(rng.integers(len(positives)))]
-        sigma = chunk_sigma = rng.uniform(0.1, 1.0) * _HARD_SIGMA[0]
+        sigma = rng.uniform(0.1, 1.0) * chunk.hard_sigma_rad
         x = base.copy()
         if hard % 2 == 0:  # off the manifold
             x += rng.normal(0.0, sigma, 10)
         else:  # along the manifold: move the arm, re-solve the robot near the base
-            x[6:] += rng.normal(0.0, chunk_sigma * 3.0, 4)
+            x[6:] += rng.normal(0.0, sigma * 3.0, 4)
             x = analytic.project(x).x
         x = np.clip(x, m.x_lower, m.x_upper)
         if not system.validity.is_valid(x):
@@ -282,9 +283,6 @@ def _run_chunk(chunk: _Chunk, system: CoupledSystem | None = None) -> dict[str, 
     }
 
 
-_HARD_SIGMA = [0.1]  # set per run (a module value, so that worker processes see it via fork)
-
-
 def _split(total: int, parts: int) -> list[int]:
     base, extra = divmod(total, parts)
     return [base + (1 if i < extra else 0) for i in range(parts)]
@@ -301,7 +299,7 @@ def generate_dataset(
     n_uniform = config.negatives - n_failed - n_hard
     seeds = np.random.SeedSequence(seed).spawn(n_chunks)
     chunks = [
-        _Chunk(i, p, f, h, u, s)
+        _Chunk(i, p, f, h, u, s, config.hard_sigma_rad)
         for i, (p, f, h, u, s) in enumerate(
             zip(
                 _split(config.positives, n_chunks),
@@ -313,7 +311,6 @@ def generate_dataset(
             )
         )
     ]
-    _HARD_SIGMA[0] = config.hard_sigma_rad
     bar = tqdm(total=len(chunks), desc=f"dataset {scene.name}", unit="chunk", disable=not progress)
     results = []
     if config.workers == 1:

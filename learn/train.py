@@ -20,7 +20,14 @@ from torch import nn
 from tqdm import tqdm
 
 from learn.dataset import Dataset
-from learn.metrics import auroc, per_source, rates, recall_threshold, sweep_f1_threshold
+from learn.metrics import (
+    auroc,
+    per_source,
+    rates,
+    recall_threshold,
+    roc_curve,
+    sweep_f1_threshold,
+)
 from learn.model import RESIDUAL_TARGETS, CheckerNet, NetConfig
 from learn.torch_kinematics import TorchKinematics
 from toolkit import CheckpointError, CoupledSystem
@@ -210,14 +217,8 @@ def train(data: Dataset, config: TrainConfig, progress: bool = True) -> TrainRes
         train_time,
         data.digest(),
         scene=data.scene,
-        roc=_roc(probs, labels),
+        roc=roc_curve(probs, labels),
     )
-
-
-def _roc(probs: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    from learn.metrics import roc_curve
-
-    return roc_curve(probs, labels)
 
 
 def save_checkpoint(
