@@ -91,7 +91,11 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--weight-decay", type=float, default=d.weight_decay)
     p.add_argument("--pos-weight", type=float, default=None, help="default: negatives/positives")
     p.add_argument("--recall-target", type=float, default=d.recall_target)
-    p.add_argument("--features", default=d.features, help="joints (the paper) or contact")
+    p.add_argument(
+        "--features",
+        default=d.features,
+        help="joints (the paper), contact or distance (see learn.model.NetConfig)",
+    )
     p.add_argument(
         "--hidden",
         default=",".join(str(h) for h in d.hidden),

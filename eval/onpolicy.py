@@ -27,7 +27,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--base", required=True, help="base dataset .npz (same scene)")
     ap.add_argument("--plans", type=int, default=50)
     ap.add_argument("--epochs", type=int, default=100)
-    ap.add_argument("--features", default="contact", help="joints or contact")
+    ap.add_argument("--features", default="contact", help="joints, contact or distance")
     ap.add_argument(
         "--pos-weight-factor",
         type=float,

@@ -8,6 +8,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from learn.distance_features import DistanceFeatures, distance_feature_count, distance_features
 from learn.torch_kinematics import CONTACT_FEATURES, TorchKinematics, contact_features
 
 RESIDUAL_TARGETS: tuple[str, ...] = (
@@ -18,7 +19,7 @@ RESIDUAL_TARGETS: tuple[str, ...] = (
 )
 
 
-FEATURES: tuple[str, ...] = ("contact", "joints")
+FEATURES: tuple[str, ...] = ("contact", "distance", "joints")
 
 
 @dataclass(frozen=True)
@@ -30,7 +31,9 @@ class NetConfig:
         dropout: Dropout after each hidden layer (the paper: 0.05).
         features: ``joints``: the 10 normalised joint angles (the paper); ``contact``: those plus
             forward-kinematics features of the scene (joint origins, grasp-frame errors; see
-            `learn.torch_kinematics.contact_features`), for a single-scene checker.
+            `learn.torch_kinematics.contact_features`); ``distance``: those plus the signed
+            distances of every collision pair at three scales (see
+            `learn.distance_features`). ``contact`` and ``distance`` are single-scene checkers.
     """
 
     hidden: tuple[int, ...] = (128, 128, 64)
@@ -81,31 +84,43 @@ class CheckerNet(nn.Module):
         x_upper: np.ndarray,
         config: NetConfig,
         kinematics: TorchKinematics | None = None,
+        distances: DistanceFeatures | None = None,
     ) -> None:
         super().__init__()
-        if (config.features == "contact") != (kinematics is not None):
-            raise ValueError("contact features need the scene's kinematics, joint features none")
+        if (config.features != "joints") != (kinematics is not None):
+            raise ValueError("contact and distance features need the scene's kinematics")
+        if (config.features == "distance") != (distances is not None):
+            raise ValueError("distance features need the scene's collision geometry, others none")
         self.config = config
         self.normalizer = Normalizer(x_lower, x_upper)
         self.kinematics = kinematics
+        self.distances = distances
         n_in = 10 + (CONTACT_FEATURES if kinematics is not None else 0)
+        n_in += distance_feature_count(distances.pairs) if distances is not None else 0
         self.classifier = mlp(n_in, 1, config)
         self.regressor = mlp(n_in, len(RESIDUAL_TARGETS), config)
         self.register_buffer("target_mean", torch.zeros(len(RESIDUAL_TARGETS)))
         self.register_buffer("target_std", torch.ones(len(RESIDUAL_TARGETS)))
 
     def inputs(self, x: torch.Tensor) -> torch.Tensor:
-        """The network input of states ``x`` (N, 10) [rad]."""
+        """The network input of states ``x`` (N, 10) [rad] (a function of ``x`` alone)."""
         dtype = self.classifier[0].weight.dtype
         z = self.normalizer(x).to(dtype)
         if self.kinematics is None:
             return z
-        f = contact_features(self.kinematics, x.to(torch.float64)).to(dtype)
-        return torch.cat([z, f], dim=1)
+        x64 = x.to(torch.float64)
+        parts = [z, contact_features(self.kinematics, x64).to(dtype)]
+        if self.distances is not None:
+            poses = self.kinematics.poses(x64).to(torch.float32)
+            parts.append(distance_features(self.distances(poses)).to(dtype))
+        return torch.cat(parts, dim=1)
+
+    def heads(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Validity logit (N,) and standardised residuals (N, 4) from network inputs ``z``."""
+        return self.classifier(z).squeeze(-1), self.regressor(z)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        z = self.inputs(x)
-        return self.classifier(z).squeeze(-1), self.regressor(z)
+        return self.heads(self.inputs(x))
 
     def residuals(self, x: torch.Tensor) -> torch.Tensor:
         """Predicted residuals in their units (see `RESIDUAL_TARGETS`)."""

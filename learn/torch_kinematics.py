@@ -69,8 +69,8 @@ class TorchKinematics(torch.nn.Module):
         eye = torch.eye(3, dtype=q.dtype)
         return c * eye + s * K + (1 - c) * torch.outer(a, a)
 
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Joint origins (N, 10, 3) [m] and grasp frame poses (N, 2, 4, 4) in the world."""
+    def poses(self, x: torch.Tensor) -> torch.Tensor:
+        """World poses (N, J + 1, 4, 4) of every joint, indexed by Pinocchio joint id (0: world)."""
         n = x.shape[0]
         world = [torch.eye(4, dtype=x.dtype).expand(n, 4, 4)]
         for k, parent in enumerate(self.parents):
@@ -79,10 +79,15 @@ class TorchKinematics(torch.nn.Module):
             R = self._rotation(self.axes[k].to(x.dtype), x[:, self.state_index[k]])
             T = torch.cat([torch.cat([T[:, :3, :3] @ R, T[:, :3, 3:]], dim=2), T[:, 3:, :]], dim=1)
             world.append(T)
-        origins = torch.stack([w[:, :3, 3] for w in world[1:]], dim=1)
+        return torch.stack(world, dim=1)
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Joint origins (N, 10, 3) [m] and grasp frame poses (N, 2, 4, 4) in the world."""
+        world = self.poses(x)
+        origins = world[:, 1:, :3, 3]
         grasp = torch.stack(
             [
-                world[j] @ self.frame_placements[i].to(x.dtype)
+                world[:, j] @ self.frame_placements[i].to(x.dtype)
                 for i, j in enumerate(self.frame_joints)
             ],
             dim=1,

@@ -20,6 +20,7 @@ from torch import nn
 from tqdm import tqdm
 
 from learn.dataset import Dataset
+from learn.distance_features import DistanceFeatures
 from learn.metrics import (
     auroc,
     per_source,
@@ -111,16 +112,16 @@ def split_indices(
     return perm[n_val:], perm[:n_val]
 
 
-def predict(net: CheckerNet, x: np.ndarray, batch: int = 65536) -> tuple[np.ndarray, np.ndarray]:
+def predict(net: CheckerNet, x: np.ndarray, batch: int = 8192) -> tuple[np.ndarray, np.ndarray]:
     """Validity probabilities (N,) and residual predictions (N, 4) in evaluation mode."""
     net.eval()
     probs, res = [], []
     with torch.no_grad():
         for i in range(0, len(x), batch):
             xb = torch.as_tensor(x[i : i + batch], dtype=torch.float64)
-            logit, _ = net(xb)
+            logit, standard = net.heads(net.inputs(xb))
             probs.append(torch.sigmoid(logit).numpy())
-            res.append(net.residuals(xb).numpy())
+            res.append((standard * net.target_std + net.target_mean).numpy())
     return np.concatenate(probs).astype(float), np.concatenate(res).astype(float)
 
 
@@ -162,6 +163,30 @@ def scene_kinematics(data: Dataset) -> TorchKinematics:
     return TorchKinematics.from_model(CoupledSystem(data.scene).model)
 
 
+def scene_features(
+    data: Dataset, features: str
+) -> tuple[TorchKinematics | None, DistanceFeatures | None]:
+    """The scene-specific feature modules that ``features`` needs for ``data``."""
+    if features == "joints":
+        return None, None
+    kin = scene_kinematics(data)
+    if features == "contact":
+        return kin, None
+    return kin, DistanceFeatures.from_model(CoupledSystem(data.scene).model)
+
+
+def network_inputs(net: CheckerNet, x: np.ndarray, batch: int = 8192) -> torch.Tensor:
+    """The network inputs of states ``x`` (N, 10), computed once (they do not change in
+    training: features are a fixed function of the state)."""
+    with torch.no_grad():
+        return torch.cat(
+            [
+                net.inputs(torch.as_tensor(x[i : i + batch], dtype=torch.float64))
+                for i in range(0, len(x), batch)
+            ]
+        )
+
+
 def train(data: Dataset, config: TrainConfig, progress: bool = True) -> TrainResult:
     """Train on ``data`` (80/20 split), choose thresholds, and evaluate on the validation split."""
     if data.valid.all() or not data.valid.any():
@@ -169,16 +194,21 @@ def train(data: Dataset, config: TrainConfig, progress: bool = True) -> TrainRes
     rng = np.random.default_rng(config.seed)
     torch.manual_seed(config.seed)
     train_idx, val_idx = split_indices(len(data), config.val_fraction, rng)
-    kin = scene_kinematics(data) if config.features == "contact" else None
+    kin, dist = scene_features(data, config.features)
     net = CheckerNet(
-        data.x_lower, data.x_upper, NetConfig(config.hidden, config.dropout, config.features), kin
+        data.x_lower,
+        data.x_upper,
+        NetConfig(config.hidden, config.dropout, config.features),
+        kin,
+        dist,
     )
     targets = residual_targets(data)
     mean = targets[train_idx].mean(axis=0)
     std = targets[train_idx].std(axis=0) + 1e-6
     net.target_mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
     net.target_std.copy_(torch.as_tensor(std, dtype=torch.float32))
-    X = torch.as_tensor(data.x[train_idx], dtype=torch.float64)
+    t0 = time.perf_counter()
+    Z = network_inputs(net, data.x[train_idx])
     Y = torch.as_tensor(data.valid[train_idx], dtype=torch.float32)
     T = torch.as_tensor((targets[train_idx] - mean) / std, dtype=torch.float32)
     n_pos = float(Y.sum())
@@ -187,20 +217,19 @@ def train(data: Dataset, config: TrainConfig, progress: bool = True) -> TrainRes
     opt = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     gen = torch.Generator().manual_seed(config.seed)
     history: list[float] = []
-    t0 = time.perf_counter()
     for _ in tqdm(range(config.epochs), desc="train", unit="epoch", disable=not progress):
         net.train()
-        perm = torch.randperm(len(X), generator=gen)
+        perm = torch.randperm(len(Z), generator=gen)
         total = 0.0
-        for i in range(0, len(X), config.batch_size):
+        for i in range(0, len(Z), config.batch_size):
             b = perm[i : i + config.batch_size]
-            logit, pred = net(X[b])
+            logit, pred = net.heads(Z[b])
             loss = bce(logit, Y[b]) + config.residual_weight * ((pred - T[b]) ** 2).mean()
             opt.zero_grad()
             loss.backward()
             opt.step()
             total += float(loss.detach()) * len(b)
-        history.append(total / len(X))
+        history.append(total / len(Z))
     train_time = time.perf_counter() - t0
     probs, _ = predict(net, data.x[val_idx])
     labels = data.valid[val_idx]
@@ -279,7 +308,7 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         sd = payload["state_dict"]
         lo = sd["normalizer.centre"] - sd["normalizer.half_range"]
         hi = sd["normalizer.centre"] + sd["normalizer.half_range"]
-        kin = None
+        kin, dist = None, None
         if payload.get("kinematics"):
             st = json.loads(payload["kinematics"])
             kin = TorchKinematics(
@@ -290,8 +319,14 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
                 sd["kinematics.axes"].numpy(),
                 sd["kinematics.frame_placements"].numpy(),
             )
+        if config.features == "distance":
+            dist = DistanceFeatures.from_state_dict(sd, "distances.")
         net = CheckerNet(
-            lo.numpy(), hi.numpy(), NetConfig(config.hidden, config.dropout, config.features), kin
+            lo.numpy(),
+            hi.numpy(),
+            NetConfig(config.hidden, config.dropout, config.features),
+            kin,
+            dist,
         )
         net.load_state_dict(sd)
         thresholds = {k: float(v) for k, v in payload["thresholds"].items()}

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import pytest
 
+from learn import Dataset, DatasetConfig, generate_dataset
 from toolkit import CoupledSystem
+
+SMALL = DatasetConfig(positives=120, negatives=600, chunk_size=40, workers=1)
 
 
 @pytest.fixture(scope="session")
@@ -17,3 +20,9 @@ def supine() -> CoupledSystem:
 def seated() -> CoupledSystem:
     """The built-in seated scene's system."""
     return CoupledSystem("seated")
+
+
+@pytest.fixture(scope="session")
+def small_data() -> Dataset:
+    """A small seated dataset (720 states), shared by the learning tests."""
+    return generate_dataset("seated", SMALL, seed=3, progress=False)

@@ -30,13 +30,6 @@ from learn.train import predict
 from planners import CRRTConnectOptions, certify_path, plan, sample_goal
 from toolkit import CheckpointError, DatasetError
 
-SMALL = DatasetConfig(positives=120, negatives=600, chunk_size=40, workers=1)
-
-
-@pytest.fixture(scope="module")
-def small_data() -> Dataset:
-    return generate_dataset("seated", SMALL, seed=3, progress=False)
-
 
 @pytest.fixture(scope="module")
 def trained(small_data):

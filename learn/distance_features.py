@@ -1,0 +1,374 @@
+"""Batched, differentiable signed distances of the model's collision pairs, in PyTorch.
+
+The checker's collision features. Unlike the planners' conservative `CollisionProxy`, these aim
+to be close to coal's distances, from either side:
+
+- a robot mesh is a set of its vertices (at most ``mesh_points``, by farthest-point sampling);
+  against a primitive (an obstacle, the gripper's cylinder, an arm capsule), the pair's distance
+  is the smallest signed distance of a vertex to the primitive (exact where the deepest or
+  nearest point is a vertex, e.g. a mesh entering a box face);
+- a round body (an arm capsule, a sphere) against a box or cylinder: the smallest signed
+  distance of points along its segment (``segment_spacing_m`` apart) minus its radius;
+- round against round: exact segment-to-segment distance minus both radii;
+- a cylinder against a box: points on its rims and caps;
+- mesh against mesh (robot self-pairs): the segment distance of their proxy capsules (these
+  bound the meshes, so that distance is low by their slack).
+
+All distances are in metres, negative inside; gradients flow to the joint angles through the
+joint poses of `learn.torch_kinematics.TorchKinematics.poses`. Everything the module needs is in
+its buffers, so it reloads from a checkpoint's state dict alone
+(`DistanceFeatures.from_state_dict`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import coal
+import numpy as np
+import torch
+from torch import nn
+
+from planners.batched_kinematics import BatchedKinematics
+from planners.collision_proxy import CollisionProxy
+from toolkit.model import CoupledModel
+
+KINDS: tuple[str, ...] = ("box", "sphere", "cylinder", "capsule", "mesh")
+_BOX, _SPHERE, _CYLINDER, _CAPSULE, _MESH = range(len(KINDS))
+_ROUND = (_SPHERE, _CAPSULE)
+_EPS = 1e-12  # inside square roots, so that gradients stay finite at zero
+
+
+def farthest_points(points: np.ndarray, k: int) -> np.ndarray:
+    """``k`` of ``points`` (M, 3) by farthest-point sampling, starting from the one farthest from
+    their centroid (deterministic); all of them when ``k >= M``."""
+    points = np.unique(np.asarray(points, dtype=float), axis=0)
+    if k >= len(points):
+        return points
+    chosen = [int(np.argmax(np.linalg.norm(points - points.mean(axis=0), axis=1)))]
+    d = np.linalg.norm(points - points[chosen[0]], axis=1)
+    for _ in range(k - 1):
+        chosen.append(int(np.argmax(d)))
+        d = np.minimum(d, np.linalg.norm(points - points[chosen[-1]], axis=1))
+    return points[chosen]
+
+
+def surface_points(vertices: np.ndarray, triangles: np.ndarray, spacing_m: float) -> np.ndarray:
+    """Points on a triangle mesh: each triangle's barycentric grid with edges at most
+    ``spacing_m`` (so the corners, and points inside long faces)."""
+    out = [vertices]
+    for tri in vertices[triangles]:
+        longest = max(np.linalg.norm(tri[i] - tri[(i + 1) % 3]) for i in range(3))
+        n = math.ceil(longest / spacing_m)
+        if n < 2:
+            continue
+        i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
+        keep = i + j <= n
+        w = np.stack([i[keep], j[keep], n - i[keep] - j[keep]], axis=1) / n
+        out.append(w @ tri)
+    return np.concatenate(out)
+
+
+def _cylinder_points(radius: float, half_length: float, per_rim: int = 24) -> np.ndarray:
+    """Points on both rims and both cap centres of a cylinder along z (its own frame)."""
+    a = np.linspace(0.0, 2.0 * math.pi, per_rim, endpoint=False)
+    rim = np.stack([radius * np.cos(a), radius * np.sin(a), np.zeros(per_rim)], axis=1)
+    ends = [np.array([0.0, 0.0, z]) for z in (-half_length, half_length)]
+    return np.concatenate([rim + e for e in ends] + [e[None] for e in ends])
+
+
+def _box_points(half: np.ndarray) -> np.ndarray:
+    """Corners and edge midpoints of a box (its own frame)."""
+    g = np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij")).reshape(3, -1).T
+    g = g[np.count_nonzero(g, axis=1) >= 2]  # corners (3 non-zero) and edge midpoints (2)
+    return g * np.asarray(half)
+
+
+def segment_distance(
+    p1: torch.Tensor, q1: torch.Tensor, p2: torch.Tensor, q2: torch.Tensor
+) -> torch.Tensor:
+    """Distances between segments ``p1``-``q1`` and ``p2``-``q2`` (..., 3), shape (...).
+
+    Closest points by clamping the line parameters (Ericson, Real-Time Collision Detection,
+    5.1.9), as in `planners.collision_proxy.segment_distance`; differentiable almost everywhere.
+    """
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a = (d1 * d1).sum(-1).clamp_min(1e-30)
+    e = (d2 * d2).sum(-1).clamp_min(1e-30)
+    f = (d2 * r).sum(-1)
+    c = (d1 * r).sum(-1)
+    b = (d1 * d2).sum(-1)
+    denom = a * e - b * b
+    ok = denom > 1e-12 * a * e
+    s = torch.where(ok, (b * f - c * e) / torch.where(ok, denom, torch.ones_like(denom)), 0.0)
+    s = s.clamp(0.0, 1.0)
+    t = (b * s + f) / e
+    s = torch.where(t < 0.0, (-c / a).clamp(0.0, 1.0), s)
+    s = torch.where(t > 1.0, ((b - c) / a).clamp(0.0, 1.0), s)
+    t = t.clamp(0.0, 1.0)
+    gap = r + s[..., None] * d1 - t[..., None] * d2
+    return torch.sqrt((gap * gap).sum(-1) + _EPS)
+
+
+def _signed_distance(kind: int, q: torch.Tensor, size: torch.Tensor) -> torch.Tensor:
+    """Signed distance [m] of points ``q`` (..., 3), given in the primitive's frame; ``size``
+    (..., 3) broadcasts against ``q``."""
+    if kind == _SPHERE:
+        return torch.sqrt((q * q).sum(-1) + _EPS) - size[..., 0]
+    if kind == _CAPSULE:
+        r, h = size[..., 0], size[..., 1]
+        axial = torch.minimum(torch.maximum(q[..., 2], -h), h)
+        off = torch.stack([q[..., 0], q[..., 1], q[..., 2] - axial], dim=-1)
+        return torch.sqrt((off * off).sum(-1) + _EPS) - r
+    if kind == _BOX:
+        d = q.abs() - size
+    else:  # cylinder along z
+        radial = torch.sqrt(q[..., 0] ** 2 + q[..., 1] ** 2 + _EPS)
+        d = torch.stack([radial - size[..., 0], q[..., 2].abs() - size[..., 1]], dim=-1)
+    outside = torch.sqrt((d.clamp_min(0.0) ** 2).sum(-1) + _EPS) - math.sqrt(_EPS)
+    return outside + d.max(dim=-1).values.clamp_max(0.0)
+
+
+class DistanceFeatures(nn.Module):
+    """Signed distances (N, P) [m] of a `CoupledModel`'s collision pairs (see module docstring).
+
+    Each pair is one item: either points of one body against the signed distance of a
+    primitive (items grouped by the primitive's kind, padded to a common point count), or a set
+    of segment pairs (round bodies, and the proxy capsules of meshes). Build with `from_model`;
+    reload with `from_state_dict`.
+    """
+
+    GROUP_FIELDS: tuple[str, ...] = (
+        "points",  # (G, K, 3) points in the point body's joint frame [m] (padded by repetition)
+        "offset",  # (G, K) radius subtracted from each point's distance [m]
+        "point_joint",  # (G,) Pinocchio joint id of the point body
+        "body_joint",  # (G,) ... and of the primitive
+        "placement",  # (G, 4, 4) primitive frame in its joint's frame
+        "size",  # (G, 3) box: half sides; sphere: r; cylinder / capsule: r, half length [m]
+        "pair",  # (G,) index of the collision pair
+    )
+    SEGMENT_FIELDS: tuple[str, ...] = (
+        "seg_a",  # (S, 3) segment ends in their joint's frame [m]
+        "seg_b",  # (S, 3)
+        "seg_joint",  # (S,)
+        "seg_radius",  # (S,) [m]
+        "seg_item_a",  # (M,) segment-versus-segment items
+        "seg_item_b",  # (M,)
+        "seg_item_pair",  # (M,)
+    )
+    CHUNK = 1024  # states per evaluation chunk (bounds the memory of the point arrays)
+
+    def __init__(self, tensors: dict[str, torch.Tensor], pairs: int) -> None:
+        super().__init__()
+        self.pairs = int(pairs)
+        names = self.buffer_names()
+        missing = [n for n in names if n not in tensors]
+        if missing:
+            raise ValueError(f"distance features lack {missing}")
+        for name in names:
+            self.register_buffer(name, torch.as_tensor(tensors[name]).clone())
+        self.register_buffer("pair_count", torch.tensor(self.pairs))
+
+    @classmethod
+    def buffer_names(cls) -> list[str]:
+        kinds = [k for k in KINDS if k != "mesh"]
+        return [f"{k}_{f}" for k in kinds for f in cls.GROUP_FIELDS] + list(cls.SEGMENT_FIELDS)
+
+    @classmethod
+    def from_model(
+        cls,
+        model: CoupledModel,
+        mesh_points: int = 128,
+        segment_spacing_m: float = 0.01,
+    ) -> DistanceFeatures:
+        """The distance features of ``model``'s collision pairs (in `CoupledModel.pairs` order).
+
+        ``mesh_points``: points kept per robot mesh (farthest-point sampled from its surface at
+        ``segment_spacing_m``); ``segment_spacing_m``: spacing of points along round bodies.
+        """
+        if mesh_points < 1 or not segment_spacing_m > 0:
+            raise ValueError("mesh_points must be >= 1 and segment_spacing_m positive")
+        proxy = CollisionProxy(model, BatchedKinematics(model))
+        bodies: dict[str, dict] = {}
+        for gid, obj in enumerate(model.geom_model.geometryObjects):
+            owner = model.owners[gid]
+            if owner in bodies:  # pragma: no cover - one geometry per body in our models
+                raise NotImplementedError(f"{owner} has several geometries")
+            bodies[owner] = cls._body(obj, owner, proxy, mesh_points, segment_spacing_m)
+        groups: dict[int, list[dict]] = {k: [] for k in range(len(KINDS) - 1)}
+        segs: list[tuple[np.ndarray, np.ndarray, int, float]] = []
+        seg_index: dict[str, list[int]] = {}
+        for name, body in bodies.items():
+            seg_index[name] = list(range(len(segs), len(segs) + len(body["segments"])))
+            segs += [(a, b, body["joint"], r) for a, b, r in body["segments"]]
+        items_a, items_b, items_pair = [], [], []
+        for k, cp in enumerate(model.pairs):
+            a, b = bodies[cp.first], bodies[cp.second]
+            ka, kb = a["kind"], b["kind"]
+            if (ka == _MESH and kb == _MESH) or (ka in _ROUND and kb in _ROUND):
+                for i in seg_index[cp.first]:
+                    for j in seg_index[cp.second]:
+                        items_a.append(i)
+                        items_b.append(j)
+                        items_pair.append(k)
+                continue
+            # points of one body against the other's signed distance: a mesh's, else a round
+            # body's (with its radius), else (two solids) the moving one's
+            if not (ka == _MESH or (kb != _MESH and ka in _ROUND)) and (
+                kb == _MESH or kb in _ROUND or a["joint"] == 0
+            ):
+                a, b = b, a
+            groups[b["kind"]].append(
+                {
+                    "points": a["points"],
+                    "offset": np.full(len(a["points"]), a["radius"]),
+                    "point_joint": a["joint"],
+                    "body_joint": b["joint"],
+                    "placement": b["placement"],
+                    "size": b["size"],
+                    "pair": k,
+                }
+            )
+        tensors: dict[str, torch.Tensor] = {}
+        for kind, items in groups.items():
+            width = max([len(g["points"]) for g in items], default=1)
+            pad = [
+                np.pad(g["points"], ((0, width - len(g["points"])), (0, 0)), "edge") for g in items
+            ]
+            off = [np.pad(g["offset"], (0, width - len(g["offset"])), "edge") for g in items]
+            prefix = KINDS[kind] + "_"
+            f64, i64 = torch.float64, torch.int64
+            tensors[prefix + "points"] = torch.as_tensor(
+                np.array(pad).reshape(-1, width, 3), dtype=f64
+            )
+            tensors[prefix + "offset"] = torch.as_tensor(
+                np.array(off).reshape(-1, width), dtype=f64
+            )
+            for f, dt in (("point_joint", i64), ("body_joint", i64), ("pair", i64)):
+                tensors[prefix + f] = torch.as_tensor([g[f] for g in items], dtype=dt)
+            tensors[prefix + "placement"] = torch.as_tensor(
+                np.array([g["placement"] for g in items]).reshape(-1, 4, 4), dtype=f64
+            )
+            tensors[prefix + "size"] = torch.as_tensor(
+                np.array([g["size"] for g in items]).reshape(-1, 3), dtype=f64
+            )
+        tensors["seg_a"] = torch.as_tensor(np.array([s[0] for s in segs]).reshape(-1, 3))
+        tensors["seg_b"] = torch.as_tensor(np.array([s[1] for s in segs]).reshape(-1, 3))
+        tensors["seg_joint"] = torch.as_tensor([s[2] for s in segs], dtype=torch.int64)
+        tensors["seg_radius"] = torch.as_tensor([s[3] for s in segs], dtype=torch.float64)
+        tensors["seg_item_a"] = torch.as_tensor(items_a, dtype=torch.int64)
+        tensors["seg_item_b"] = torch.as_tensor(items_b, dtype=torch.int64)
+        tensors["seg_item_pair"] = torch.as_tensor(items_pair, dtype=torch.int64)
+        return cls(tensors, len(model.pairs))
+
+    @staticmethod
+    def _body(
+        obj: object, owner: str, proxy: CollisionProxy, mesh_points: int, spacing_m: float
+    ) -> dict:
+        """One body's kind, primitive, points and segments, in its joint's frame."""
+        g, joint = obj.geometry, int(obj.parentJoint)
+        M = obj.placement.homogeneous
+        R, p = M[:3, :3], M[:3, 3]
+        body = {"joint": joint, "placement": M, "size": np.zeros(3), "radius": 0.0}
+        if isinstance(g, coal.BVHModelBase):
+            verts = np.asarray(g.vertices()) @ R.T + p
+            tris = np.array([[g.tri_indices(i)[k] for k in range(3)] for i in range(g.num_tris)])
+            body["kind"] = _MESH
+            body["points"] = farthest_points(surface_points(verts, tris, spacing_m), mesh_points)
+            body["segments"] = [(c.a, c.b, c.radius_m) for c in proxy.capsules if c.owner == owner]
+            return body
+        if isinstance(g, coal.Box):
+            kind, size, local = _BOX, np.array(g.halfSide), _box_points(np.array(g.halfSide))
+        elif isinstance(g, coal.Sphere):
+            kind, size, local = _SPHERE, np.array([g.radius, 0.0, 0.0]), np.zeros((1, 3))
+        elif isinstance(g, coal.Cylinder):
+            kind, size = _CYLINDER, np.array([g.radius, g.halfLength, 0.0])
+            local = _cylinder_points(g.radius, g.halfLength)
+        elif isinstance(g, coal.Capsule):
+            kind, size = _CAPSULE, np.array([g.radius, g.halfLength, 0.0])
+            n = max(2, math.ceil(2 * g.halfLength / spacing_m) + 1)
+            local = np.outer(np.linspace(-g.halfLength, g.halfLength, n), [0.0, 0.0, 1.0])
+        else:  # pragma: no cover
+            raise NotImplementedError(f"geometry {type(g).__name__} of {owner}")
+        body.update(kind=kind, size=size, points=local @ R.T + p, segments=[])
+        if kind in _ROUND:
+            h = float(size[1]) if kind == _CAPSULE else 0.0
+            body["radius"] = float(size[0])
+            body["segments"] = [(p - h * R[:, 2], p + h * R[:, 2], float(size[0]))]
+        return body
+
+    @classmethod
+    def from_state_dict(cls, state: dict[str, torch.Tensor], prefix: str) -> DistanceFeatures:
+        """Rebuild from a state dict whose buffers are under ``prefix`` (e.g. ``"distances."``)."""
+        tensors = {n: state[prefix + n] for n in cls.buffer_names() if prefix + n in state}
+        if prefix + "pair_count" not in state:
+            raise ValueError(f"no distance features under {prefix!r}")
+        return cls(tensors, int(state[prefix + "pair_count"]))
+
+    def forward(self, poses: torch.Tensor) -> torch.Tensor:
+        """Signed distances (N, P) [m] of the collision pairs, given the joint poses (N, J + 1,
+        4, 4) of `TorchKinematics.poses`."""
+        if poses.shape[0] > self.CHUNK:
+            return torch.cat(
+                [
+                    self._distances(poses[i : i + self.CHUNK])
+                    for i in range(0, len(poses), self.CHUNK)
+                ]
+            )
+        return self._distances(poses)
+
+    def _distances(self, poses: torch.Tensor) -> torch.Tensor:
+        n, dt = poses.shape[0], poses.dtype
+        columns, values = [], []
+        for kind in range(len(KINDS) - 1):
+            name = KINDS[kind] + "_"
+            pair = getattr(self, name + "pair")
+            if not len(pair):
+                continue
+            Tp = poses[:, getattr(self, name + "point_joint")]  # (N, G, 4, 4)
+            Tb = poses[:, getattr(self, name + "body_joint")] @ getattr(
+                self, name + "placement"
+            ).to(dt)
+            Rb_t = Tb[..., :3, :3].transpose(-1, -2)
+            R = Rb_t @ Tp[..., :3, :3]  # point frame -> primitive frame
+            t = (Rb_t @ (Tp[..., :3, 3] - Tb[..., :3, 3])[..., None]).squeeze(-1)
+            q = getattr(self, name + "points").to(dt) @ R.transpose(-1, -2) + t[:, :, None, :]
+            size = getattr(self, name + "size").to(dt)[None, :, None, :]
+            d = _signed_distance(kind, q, size) - getattr(self, name + "offset").to(dt)
+            columns.append(pair)
+            values.append(d.min(dim=-1).values)
+        dist = torch.full((n, self.pairs), math.inf, dtype=dt)
+        if columns:
+            dist[:, torch.cat(columns)] = torch.cat(values, dim=1)
+        if len(self.seg_item_pair):
+            ends = []
+            for local in (self.seg_a, self.seg_b):
+                T = poses[:, self.seg_joint]
+                ends.append((T[..., :3, :3] @ local.to(dt)[..., None]).squeeze(-1) + T[..., :3, 3])
+            A, B = ends
+            ia, ib = self.seg_item_a, self.seg_item_b
+            d = segment_distance(A[:, ia], B[:, ia], A[:, ib], B[:, ib])
+            d = d - (self.seg_radius[ia] + self.seg_radius[ib]).to(dt)
+            dist = dist.scatter_reduce(1, self.seg_item_pair.expand(n, -1), d, reduce="amin")
+        return dist
+
+
+DISTANCE_SCALES_M: tuple[tuple[float, float], ...] = ((-0.1, 0.3), (-0.03, 0.03), (-0.005, 0.005))
+
+
+def distance_features(distances: torch.Tensor) -> torch.Tensor:
+    """Network inputs from pair distances (N, P) [m]: the distances and their minimum over the
+    pairs, each clipped to every range of `DISTANCE_SCALES_M` and scaled to [-1, 1] there (the
+    coarse range sees the layout, the fine ones resolve the last millimetres before contact);
+    (N, 3 (P + 1))."""
+    d = torch.cat([distances, distances.min(dim=1, keepdim=True).values], dim=1)
+    out = []
+    for low, high in DISTANCE_SCALES_M:
+        half = 0.5 * (high - low)
+        out.append((d.clamp(low, high) - (low + half)) / half)
+    return torch.cat(out, dim=1)
+
+
+def distance_feature_count(pairs: int) -> int:
+    """Width of `distance_features` for ``pairs`` collision pairs."""
+    return len(DISTANCE_SCALES_M) * (pairs + 1)
