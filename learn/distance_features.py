@@ -133,12 +133,12 @@ class DistanceFeatures(nn.Module):
     """Signed distances (N, P) [m] of a `CoupledModel`'s collision pairs (see module docstring).
 
     Each pair is one item: either points of one body against the signed distance of a
-    primitive (items grouped by the primitive's kind, padded to a common point count), or a set
-    of segment pairs (round bodies, and the proxy capsules of meshes). Build with `from_model`;
-    reload with `from_state_dict`.
+    primitive ("groups", sorted by the primitive's kind, padded to a common point count), or a
+    set of segment pairs (round bodies, and the proxy capsules of meshes). Build with
+    `from_model`; reload with `from_state_dict`.
     """
 
-    GROUP_FIELDS: tuple[str, ...] = (
+    BUFFERS: tuple[str, ...] = (
         "points",  # (G, K, 3) points in the point body's joint frame [m] (padded by repetition)
         "offset",  # (G, K) radius subtracted from each point's distance [m]
         "point_joint",  # (G,) Pinocchio joint id of the point body
@@ -146,33 +146,36 @@ class DistanceFeatures(nn.Module):
         "placement",  # (G, 4, 4) primitive frame in its joint's frame
         "size",  # (G, 3) box: half sides; sphere: r; cylinder / capsule: r, half length [m]
         "pair",  # (G,) index of the collision pair
-    )
-    SEGMENT_FIELDS: tuple[str, ...] = (
+        "kind_start",  # (len(KINDS),) first group of each primitive kind (groups sorted by kind)
         "seg_a",  # (S, 3) segment ends in their joint's frame [m]
         "seg_b",  # (S, 3)
         "seg_joint",  # (S,)
         "seg_radius",  # (S,) [m]
-        "seg_item_a",  # (M,) segment-versus-segment items
-        "seg_item_b",  # (M,)
-        "seg_item_pair",  # (M,)
+        "seg_pair",  # (R,) collision pairs made of segment pairs ...
+        "seg_item_a",  # (R, W) ... their segment pairs (padded by repetition)
+        "seg_item_b",  # (R, W)
+        "pair_count",  # () number of collision pairs
     )
     CHUNK = 1024  # states per evaluation chunk (bounds the memory of the point arrays)
 
-    def __init__(self, tensors: dict[str, torch.Tensor], pairs: int) -> None:
+    def __init__(self, tensors: dict[str, torch.Tensor]) -> None:
         super().__init__()
-        self.pairs = int(pairs)
-        names = self.buffer_names()
-        missing = [n for n in names if n not in tensors]
+        missing = [n for n in self.BUFFERS if n not in tensors]
         if missing:
             raise ValueError(f"distance features lack {missing}")
-        for name in names:
+        for name in self.BUFFERS:
             self.register_buffer(name, torch.as_tensor(tensors[name]).clone())
-        self.register_buffer("pair_count", torch.tensor(self.pairs))
-
-    @classmethod
-    def buffer_names(cls) -> list[str]:
-        kinds = [k for k in KINDS if k != "mesh"]
-        return [f"{k}_{f}" for k in kinds for f in cls.GROUP_FIELDS] + list(cls.SEGMENT_FIELDS)
+        self.pairs = int(self.pair_count)
+        columns = torch.cat([self.pair, self.seg_pair])
+        if sorted(columns.tolist()) != list(range(self.pairs)):
+            raise ValueError("distance features must cover every collision pair exactly once")
+        self.register_buffer("_order", torch.argsort(columns), persistent=False)
+        starts = [*self.kind_start.tolist(), len(self.pair)]
+        self._slices = [
+            (kind, starts[kind], starts[kind + 1])
+            for kind in range(len(KINDS) - 1)
+            if starts[kind + 1] > starts[kind]
+        ]
 
     @classmethod
     def from_model(
@@ -195,22 +198,18 @@ class DistanceFeatures(nn.Module):
             if owner in bodies:  # pragma: no cover - one geometry per body in our models
                 raise NotImplementedError(f"{owner} has several geometries")
             bodies[owner] = cls._body(obj, owner, proxy, mesh_points, segment_spacing_m)
-        groups: dict[int, list[dict]] = {k: [] for k in range(len(KINDS) - 1)}
+        groups: list[dict] = []
         segs: list[tuple[np.ndarray, np.ndarray, int, float]] = []
         seg_index: dict[str, list[int]] = {}
         for name, body in bodies.items():
             seg_index[name] = list(range(len(segs), len(segs) + len(body["segments"])))
             segs += [(a, b, body["joint"], r) for a, b, r in body["segments"]]
-        items_a, items_b, items_pair = [], [], []
+        seg_items: dict[int, list[tuple[int, int]]] = {}
         for k, cp in enumerate(model.pairs):
             a, b = bodies[cp.first], bodies[cp.second]
             ka, kb = a["kind"], b["kind"]
             if (ka == _MESH and kb == _MESH) or (ka in _ROUND and kb in _ROUND):
-                for i in seg_index[cp.first]:
-                    for j in seg_index[cp.second]:
-                        items_a.append(i)
-                        items_b.append(j)
-                        items_pair.append(k)
+                seg_items[k] = [(i, j) for i in seg_index[cp.first] for j in seg_index[cp.second]]
                 continue
             # points of one body against the other's signed distance: a mesh's, else a round
             # body's (with its radius), else (two solids) the moving one's
@@ -218,8 +217,9 @@ class DistanceFeatures(nn.Module):
                 kb == _MESH or kb in _ROUND or a["joint"] == 0
             ):
                 a, b = b, a
-            groups[b["kind"]].append(
+            groups.append(
                 {
+                    "kind": b["kind"],
                     "points": a["points"],
                     "offset": np.full(len(a["points"]), a["radius"]),
                     "point_joint": a["joint"],
@@ -229,37 +229,52 @@ class DistanceFeatures(nn.Module):
                     "pair": k,
                 }
             )
-        tensors: dict[str, torch.Tensor] = {}
-        for kind, items in groups.items():
-            width = max([len(g["points"]) for g in items], default=1)
-            pad = [
-                np.pad(g["points"], ((0, width - len(g["points"])), (0, 0)), "edge") for g in items
-            ]
-            off = [np.pad(g["offset"], (0, width - len(g["offset"])), "edge") for g in items]
-            prefix = KINDS[kind] + "_"
-            f64, i64 = torch.float64, torch.int64
-            tensors[prefix + "points"] = torch.as_tensor(
-                np.array(pad).reshape(-1, width, 3), dtype=f64
-            )
-            tensors[prefix + "offset"] = torch.as_tensor(
-                np.array(off).reshape(-1, width), dtype=f64
-            )
-            for f, dt in (("point_joint", i64), ("body_joint", i64), ("pair", i64)):
-                tensors[prefix + f] = torch.as_tensor([g[f] for g in items], dtype=dt)
-            tensors[prefix + "placement"] = torch.as_tensor(
-                np.array([g["placement"] for g in items]).reshape(-1, 4, 4), dtype=f64
-            )
-            tensors[prefix + "size"] = torch.as_tensor(
-                np.array([g["size"] for g in items]).reshape(-1, 3), dtype=f64
-            )
-        tensors["seg_a"] = torch.as_tensor(np.array([s[0] for s in segs]).reshape(-1, 3))
-        tensors["seg_b"] = torch.as_tensor(np.array([s[1] for s in segs]).reshape(-1, 3))
-        tensors["seg_joint"] = torch.as_tensor([s[2] for s in segs], dtype=torch.int64)
-        tensors["seg_radius"] = torch.as_tensor([s[3] for s in segs], dtype=torch.float64)
-        tensors["seg_item_a"] = torch.as_tensor(items_a, dtype=torch.int64)
-        tensors["seg_item_b"] = torch.as_tensor(items_b, dtype=torch.int64)
-        tensors["seg_item_pair"] = torch.as_tensor(items_pair, dtype=torch.int64)
-        return cls(tensors, len(model.pairs))
+        groups.sort(key=lambda g: (g["kind"], g["pair"]))
+        width = max(len(g["points"]) for g in groups)
+        f64, i64 = torch.float64, torch.int64
+
+        def column(field: str, dtype: torch.dtype) -> torch.Tensor:
+            return torch.as_tensor(np.array([g[field] for g in groups]), dtype=dtype)
+
+        kinds = [g["kind"] for g in groups]
+        tensors = {
+            "points": torch.as_tensor(
+                np.array(
+                    [
+                        np.pad(g["points"], ((0, width - len(g["points"])), (0, 0)), "edge")
+                        for g in groups
+                    ]
+                ),
+                dtype=f64,
+            ),
+            "offset": torch.as_tensor(
+                np.array(
+                    [np.pad(g["offset"], (0, width - len(g["offset"])), "edge") for g in groups]
+                ),
+                dtype=f64,
+            ),
+            "point_joint": column("point_joint", i64),
+            "body_joint": column("body_joint", i64),
+            "placement": column("placement", f64),
+            "size": column("size", f64),
+            "pair": column("pair", i64),
+            "kind_start": torch.as_tensor(
+                [int(np.searchsorted(kinds, k)) for k in range(len(KINDS))], dtype=i64
+            ),
+            "seg_a": torch.as_tensor(np.array([s[0] for s in segs]).reshape(-1, 3), dtype=f64),
+            "seg_b": torch.as_tensor(np.array([s[1] for s in segs]).reshape(-1, 3), dtype=f64),
+            "seg_joint": torch.as_tensor([s[2] for s in segs], dtype=i64),
+            "seg_radius": torch.as_tensor([s[3] for s in segs], dtype=f64),
+            "pair_count": torch.tensor(len(model.pairs)),
+        }
+        w = max((len(v) for v in seg_items.values()), default=1)
+        padded = [v + [v[0]] * (w - len(v)) for v in seg_items.values()]
+        tensors["seg_pair"] = torch.as_tensor(list(seg_items), dtype=i64)
+        tensors["seg_item_a"] = torch.as_tensor([[i for i, _ in v] for v in padded], dtype=i64)
+        tensors["seg_item_b"] = torch.as_tensor([[j for _, j in v] for v in padded], dtype=i64)
+        tensors["seg_item_a"] = tensors["seg_item_a"].reshape(len(padded), w)
+        tensors["seg_item_b"] = tensors["seg_item_b"].reshape(len(padded), w)
+        return cls(tensors)
 
     @staticmethod
     def _body(
@@ -300,10 +315,7 @@ class DistanceFeatures(nn.Module):
     @classmethod
     def from_state_dict(cls, state: dict[str, torch.Tensor], prefix: str) -> DistanceFeatures:
         """Rebuild from a state dict whose buffers are under ``prefix`` (e.g. ``"distances."``)."""
-        tensors = {n: state[prefix + n] for n in cls.buffer_names() if prefix + n in state}
-        if prefix + "pair_count" not in state:
-            raise ValueError(f"no distance features under {prefix!r}")
-        return cls(tensors, int(state[prefix + "pair_count"]))
+        return cls({n: state[prefix + n] for n in cls.BUFFERS if prefix + n in state})
 
     def forward(self, poses: torch.Tensor) -> torch.Tensor:
         """Signed distances (N, P) [m] of the collision pairs, given the joint poses (N, J + 1,
@@ -318,29 +330,21 @@ class DistanceFeatures(nn.Module):
         return self._distances(poses)
 
     def _distances(self, poses: torch.Tensor) -> torch.Tensor:
-        n, dt = poses.shape[0], poses.dtype
-        columns, values = [], []
-        for kind in range(len(KINDS) - 1):
-            name = KINDS[kind] + "_"
-            pair = getattr(self, name + "pair")
-            if not len(pair):
-                continue
-            Tp = poses[:, getattr(self, name + "point_joint")]  # (N, G, 4, 4)
-            Tb = poses[:, getattr(self, name + "body_joint")] @ getattr(
-                self, name + "placement"
-            ).to(dt)
+        dt = poses.dtype
+        values = []
+        if len(self.pair):
+            Tp = poses[:, self.point_joint]  # (N, G, 4, 4)
+            Tb = poses[:, self.body_joint] @ self.placement.to(dt)
             Rb_t = Tb[..., :3, :3].transpose(-1, -2)
             R = Rb_t @ Tp[..., :3, :3]  # point frame -> primitive frame
             t = (Rb_t @ (Tp[..., :3, 3] - Tb[..., :3, 3])[..., None]).squeeze(-1)
-            q = getattr(self, name + "points").to(dt) @ R.transpose(-1, -2) + t[:, :, None, :]
-            size = getattr(self, name + "size").to(dt)[None, :, None, :]
-            d = _signed_distance(kind, q, size) - getattr(self, name + "offset").to(dt)
-            columns.append(pair)
-            values.append(d.min(dim=-1).values)
-        dist = torch.full((n, self.pairs), math.inf, dtype=dt)
-        if columns:
-            dist[:, torch.cat(columns)] = torch.cat(values, dim=1)
-        if len(self.seg_item_pair):
+            q = self.points.to(dt) @ R.transpose(-1, -2) + t[:, :, None, :]  # (N, G, K, 3)
+            size = self.size.to(dt)[None, :, None, :]
+            d = torch.cat(
+                [_signed_distance(k, q[:, a:b], size[:, a:b]) for k, a, b in self._slices], dim=1
+            )
+            values.append((d - self.offset.to(dt)).min(dim=-1).values)
+        if len(self.seg_pair):
             ends = []
             for local in (self.seg_a, self.seg_b):
                 T = poses[:, self.seg_joint]
@@ -349,8 +353,8 @@ class DistanceFeatures(nn.Module):
             ia, ib = self.seg_item_a, self.seg_item_b
             d = segment_distance(A[:, ia], B[:, ia], A[:, ib], B[:, ib])
             d = d - (self.seg_radius[ia] + self.seg_radius[ib]).to(dt)
-            dist = dist.scatter_reduce(1, self.seg_item_pair.expand(n, -1), d, reduce="amin")
-        return dist
+            values.append(d.min(dim=-1).values)
+        return torch.cat(values, dim=1)[:, self._order]
 
 
 DISTANCE_SCALES_M: tuple[tuple[float, float], ...] = ((-0.1, 0.3), (-0.03, 0.03), (-0.005, 0.005))

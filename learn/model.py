@@ -109,10 +109,11 @@ class CheckerNet(nn.Module):
         if self.kinematics is None:
             return z
         x64 = x.to(torch.float64)
-        parts = [z, contact_features(self.kinematics, x64).to(dtype)]
+        poses = self.kinematics.poses(x64)
+        parts = [z, contact_features(self.kinematics, x64, poses).to(dtype)]
         if self.distances is not None:
-            poses = self.kinematics.poses(x64).to(torch.float32)
-            parts.append(distance_features(self.distances(poses)).to(dtype))
+            distances = self.distances(poses.to(torch.float32))
+            parts.append(distance_features(distances).to(dtype))
         return torch.cat(parts, dim=1)
 
     def heads(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -34,6 +34,14 @@ class TorchKinematics(torch.nn.Module):
         self.register_buffer(
             "frame_placements", torch.as_tensor(frame_placements, dtype=torch.float64)
         )
+        # Rodrigues terms of every joint axis, derived (not saved): R = I + s K + (1 - c) K^2
+        a = self.axes
+        K = torch.zeros(len(a), 3, 3, dtype=torch.float64)
+        K[:, 0, 1], K[:, 0, 2], K[:, 1, 0] = -a[:, 2], a[:, 1], a[:, 2]
+        K[:, 1, 2], K[:, 2, 0], K[:, 2, 1] = -a[:, 0], -a[:, 1], a[:, 0]
+        self.register_buffer("_skew", K, persistent=False)
+        self.register_buffer("_skew2", K @ K, persistent=False)
+        self._state_index_t = torch.as_tensor(self.state_index)
 
     @classmethod
     def from_model(cls, model: CoupledModel) -> TorchKinematics:
@@ -59,35 +67,31 @@ class TorchKinematics(torch.nn.Module):
             "frame_joints": self.frame_joints,
         }
 
-    @staticmethod
-    def _rotation(axis: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
-        c, s = torch.cos(q)[:, None, None], torch.sin(q)[:, None, None]
-        a = axis
-        K = torch.zeros(3, 3, dtype=q.dtype)
-        K[0, 1], K[0, 2], K[1, 0] = -a[2], a[1], a[2]
-        K[1, 2], K[2, 0], K[2, 1] = -a[0], -a[1], a[0]
-        eye = torch.eye(3, dtype=q.dtype)
-        return c * eye + s * K + (1 - c) * torch.outer(a, a)
-
     def poses(self, x: torch.Tensor) -> torch.Tensor:
         """World poses (N, J + 1, 4, 4) of every joint, indexed by Pinocchio joint id (0: world)."""
-        n = x.shape[0]
-        world = [torch.eye(4, dtype=x.dtype).expand(n, 4, 4)]
+        n, dt = x.shape[0], x.dtype
+        q = x[:, self._state_index_t]  # (N, J) joint angles in tree order
+        s, c = torch.sin(q)[..., None, None], torch.cos(q)[..., None, None]
+        R = torch.eye(3, dtype=dt) + s * self._skew.to(dt) + (1.0 - c) * self._skew2.to(dt)
+        local = torch.zeros(n, len(self.parents), 4, 4, dtype=dt)
+        local[..., :3, :3] = R
+        local[..., 3, 3] = 1.0
+        local = self.placements.to(dt) @ local  # parent joint -> joint, at its angle
+        world = [torch.eye(4, dtype=dt).expand(n, 4, 4)]
         for k, parent in enumerate(self.parents):
-            M = self.placements[k].to(x.dtype)
-            T = world[parent] @ M
-            R = self._rotation(self.axes[k].to(x.dtype), x[:, self.state_index[k]])
-            T = torch.cat([torch.cat([T[:, :3, :3] @ R, T[:, :3, 3:]], dim=2), T[:, 3:, :]], dim=1)
-            world.append(T)
+            world.append(world[parent] @ local[:, k])
         return torch.stack(world, dim=1)
 
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Joint origins (N, 10, 3) [m] and grasp frame poses (N, 2, 4, 4) in the world."""
-        world = self.poses(x)
+    def forward(
+        self, x: torch.Tensor, poses: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Joint origins (N, 10, 3) [m] and grasp frame poses (N, 2, 4, 4) in the world (from
+        the joint ``poses`` of `poses` when given)."""
+        world = self.poses(x) if poses is None else poses
         origins = world[:, 1:, :3, 3]
         grasp = torch.stack(
             [
-                world[:, j] @ self.frame_placements[i].to(x.dtype)
+                world[:, j] @ self.frame_placements[i].to(world.dtype)
                 for i, j in enumerate(self.frame_joints)
             ],
             dim=1,
@@ -98,14 +102,16 @@ class TorchKinematics(torch.nn.Module):
 CONTACT_FEATURES = 38  # width of `contact_features`
 
 
-def contact_features(kin: TorchKinematics, x: torch.Tensor) -> torch.Tensor:
+def contact_features(
+    kin: TorchKinematics, x: torch.Tensor, poses: torch.Tensor | None = None
+) -> torch.Tensor:
     """Features of a state for the contact-aware checker (N, 38).
 
     Joint origins in the world (30, in decimetres), the grasp position error ``p_h - p_r`` in
     the world (3, in centimetres), the rotation error ``vee(R_r^T R_h - R_h^T R_r) / 2`` (3),
     and log10 of both error norms (2).
     """
-    origins, grasp = kin(x)
+    origins, grasp = kin(x, poses)
     T_r, T_h = grasp[:, 0], grasp[:, 1]
     dp = T_h[:, :3, 3] - T_r[:, :3, 3]
     Rrel = T_r[:, :3, :3].transpose(1, 2) @ T_h[:, :3, :3]

@@ -143,7 +143,7 @@ def test_distance_checker_trains_reloads_and_keeps_its_scene(small_data, tmp_pat
     with pytest.raises(CheckpointError, match="scene"):
         LearnedChecker(path, "f1", scene="supine")
     raw = torch.load(path, weights_only=True)
-    del raw["state_dict"]["distances.box_points"]
+    del raw["state_dict"]["distances.points"]
     torch.save(raw, tmp_path / "broken.pt")
     with pytest.raises(CheckpointError, match="does not match"):
         load_checkpoint(tmp_path / "broken.pt")
