@@ -222,7 +222,8 @@ def run_dataset(args: argparse.Namespace) -> int:
         for name, st in summary["projection_stats"].items():
             print(
                 f"  {name}: {st['attempts']} attempts, {st['state_invalid']} state-invalid, "
-                f"{st['not_converged']} not converged, {st.get('unreachable', 0)} unreachable"
+                f"{st['not_converged']} not converged, {st['unreachable']} unreachable, "
+                f"{st['robot_limits']} only outside the robot's limits"
             )
     return 0
 

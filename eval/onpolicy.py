@@ -17,7 +17,14 @@ import numpy as np
 
 from learn.dataset import Dataset
 from learn.onpolicy import OnPolicyConfig, harvest
-from learn.train import TrainConfig, format_metrics, predict, save_checkpoint, train
+from learn.train import (
+    TrainConfig,
+    format_metrics,
+    predict,
+    save_checkpoint,
+    split_indices,
+    train,
+)
 from toolkit import CoupledSystem
 
 
@@ -27,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--base", required=True, help="base dataset .npz (same scene)")
     ap.add_argument("--plans", type=int, default=50)
     ap.add_argument("--epochs", type=int, default=100)
-    ap.add_argument("--features", default="contact", help="joints, contact or distance")
+    ap.add_argument("--features", default="distance", help="joints, contact or distance")
     ap.add_argument(
         "--pos-weight-factor",
         type=float,
@@ -59,8 +66,6 @@ def main(argv: list[str] | None = None) -> int:
     result = train(data, config)
     save_checkpoint(result, args.checkpoint_out, extra={"on_policy_states": len(on)})
     n_base = len(base)
-    from learn.train import split_indices
-
     _, val = split_indices(len(data), config.val_fraction, np.random.default_rng(config.seed))
     val_on = val[val >= n_base]
     probs, _ = predict(result.net, data.x[val_on])

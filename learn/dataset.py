@@ -27,8 +27,11 @@ import numpy as np
 from tqdm import tqdm
 
 from toolkit import CoupledSystem, DatasetError, Scene, load_scene
+from toolkit.projectors.base import FAILURE_REASONS
 
 SOURCES: tuple[str, ...] = ("projected", "failed_projection", "hard_negative", "uniform")
+# projection attempt statistics per projector: attempts, converged but invalid, failures by reason
+STAT_KEYS: tuple[str, ...] = ("attempts", "state_invalid", *FAILURE_REASONS)
 ARRAYS: tuple[str, ...] = (
     "x",
     "valid",
@@ -224,10 +227,7 @@ def _run_chunk(chunk: _Chunk, system: CoupledSystem | None = None) -> dict[str, 
     analytic = system.projector("analytic")
     rows: list[tuple[np.ndarray, str, str]] = []
     positives: list[np.ndarray] = []
-    stats = {
-        p: {"attempts": 0, "state_invalid": 0, "not_converged": 0}
-        for p in ("handshake", "analytic")
-    }
+    stats = {p: dict.fromkeys(STAT_KEYS, 0) for p in ("handshake", "analytic")}
     failed = 0
     while len(positives) < chunk.positives:
         name = "handshake" if len(positives) % 2 == 0 else "analytic"
@@ -244,8 +244,7 @@ def _run_chunk(chunk: _Chunk, system: CoupledSystem | None = None) -> dict[str, 
         if not r.success:
             # the analytic projector cannot fail to converge: it fails when the robot cannot
             # reach the arm's grasp (``unreachable``) or only outside its limits
-            key = "not_converged" if r.reason == "not_converged" else "unreachable"
-            st[key] = st.get(key, 0) + 1
+            st[r.reason] += 1
         elif system.validity.is_valid(r.x):
             positives.append(r.x)
             rows.append((r.x, "projected", name))
@@ -328,10 +327,7 @@ def generate_dataset(
     results.sort(key=lambda r: r["index"])
     labels = np.concatenate([r["labels"] for r in results])
     stats: dict[str, Any] = {
-        p: {
-            k: sum(r["stats"][p][k] for r in results)
-            for k in ("attempts", "state_invalid", "not_converged")
-        }
+        p: {k: sum(r["stats"][p][k] for r in results) for k in STAT_KEYS}
         for p in ("handshake", "analytic")
     }
     stats["config"] = asdict(config)

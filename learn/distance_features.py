@@ -3,10 +3,12 @@
 The checker's collision features. Unlike the planners' conservative `CollisionProxy`, these aim
 to be close to coal's distances, from either side:
 
-- a robot mesh is a set of its vertices (at most ``mesh_points``, by farthest-point sampling);
-  against a primitive (an obstacle, the gripper's cylinder, an arm capsule), the pair's distance
-  is the smallest signed distance of a vertex to the primitive (exact where the deepest or
-  nearest point is a vertex, e.g. a mesh entering a box face);
+- a robot mesh is a set of points on its surface (its triangles' barycentric grids at
+  ``segment_spacing_m``, thinned to ``mesh_points`` by farthest-point sampling); against a
+  primitive (an obstacle, the gripper's cylinder, an arm capsule), the pair's distance is the
+  smallest signed distance of a point to the primitive (never below the true distance while
+  apart; with 128 points, above it by up to 3 mm at the median and 1.3 cm at the 99th
+  percentile on the longest UR5 links, over 30,000 supine states);
 - a round body (an arm capsule, a sphere) against a box or cylinder: the smallest signed
   distance of points along its segment (``segment_spacing_m`` apart) minus its radius;
 - round against round: exact segment-to-segment distance minus both radii;

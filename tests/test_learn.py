@@ -54,8 +54,13 @@ def test_dataset_composition_and_labels_agree_with_the_analytical_checker(small_
         err = seated.constraint.error(x)
         assert err.pos_m == pytest.approx(small_data.residual_pos_m[i], abs=1e-12)
         assert err.rot_rad == pytest.approx(small_data.residual_rot_rad[i], abs=1e-12)
-    st = small_data.stats["handshake"]
-    assert st["attempts"] >= 60 and st["state_invalid"] + st["not_converged"] <= st["attempts"]
+    for name in ("handshake", "analytic"):
+        st = small_data.stats[name]
+        failures = st["not_converged"] + st["unreachable"] + st["robot_limits"]
+        valid = int(((small_data.source == "projected") & (small_data.projector == name)).sum())
+        # every attempt ends valid (a positive), state-invalid, or failed for a reason
+        assert valid > 0 and st["attempts"] == valid + st["state_invalid"] + failures, (name, st)
+    assert small_data.stats["analytic"]["not_converged"] == 0  # closed form: it cannot
 
 
 def test_dataset_is_reproducible_whatever_the_workers():
