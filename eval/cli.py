@@ -1,4 +1,4 @@
-"""The ``m4c`` command line: ``plan``, ``export-urdf``, ``dataset`` and ``train``.
+"""The ``m4c`` command line: ``plan``, ``export-urdf``, ``dataset``, ``train`` and ``evaluate``.
 
 Errors a user can fix (bad scene, bad state, unknown name) print one line and exit with code 2;
 a query that is well-formed but not solved prints its result and exits with code 1.
@@ -18,6 +18,7 @@ import numpy as np
 
 from toolkit import (
     PROJECTOR_NAMES,
+    CheckpointError,
     CoupledSystem,
     StateError,
     ToolkitError,
@@ -107,6 +108,15 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout, only")
 
 
+def _add_evaluate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "evaluate", help="evaluate a trained checker on a dataset (e.g. a held-out seed)"
+    )
+    p.add_argument("--checkpoint", required=True, help="checkpoint written by m4c train")
+    p.add_argument("--data", nargs="+", required=True, help="dataset .npz file(s)")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout, only")
+
+
 def _add_export(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export-urdf", help="write the whole system (robot, arm, scene) as one URDF")
     p.add_argument("--scene", default="supine", help="supine, seated, or a scene TOML path")
@@ -120,6 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_export(sub)
     _add_dataset(sub)
     _add_train(sub)
+    _add_evaluate(sub)
     return parser
 
 
@@ -280,6 +291,33 @@ def run_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_evaluate(args: argparse.Namespace) -> int:
+    from learn.dataset import Dataset
+    from learn.train import evaluate, format_metrics, load_checkpoint
+
+    checkpoint = load_checkpoint(args.checkpoint)
+    data = Dataset.concatenate([Dataset.load(p) for p in args.data])
+    if checkpoint.net.kinematics is not None and data.scene != checkpoint.scene:
+        raise CheckpointError(
+            f"checkpoint was trained on scene {checkpoint.scene!r} with its kinematics; "
+            f"the dataset is of scene {data.scene!r}"
+        )
+    metrics = evaluate(checkpoint.net, data, np.arange(len(data)), checkpoint.thresholds)
+    metrics["split"] = "evaluation"
+    out = {
+        "checkpoint": args.checkpoint,
+        "dataset_sha256": data.digest(),
+        "trained_on_sha256": checkpoint.dataset_sha256,
+        "thresholds": checkpoint.thresholds,
+        "metrics": metrics,
+    }
+    if args.json:
+        sys.stdout.write(json.dumps(out) + "\n")
+    else:
+        print(format_metrics(metrics))
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -289,6 +327,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return run_dataset(args)
         if args.command == "train":
             return run_train(args)
+        if args.command == "evaluate":
+            return run_evaluate(args)
         return run_export(args)
     except (ToolkitError, ValueError) as exc:
         print(f"m4c: error: {exc}", file=sys.stderr)

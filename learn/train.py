@@ -380,7 +380,8 @@ def format_metrics(metrics: dict[str, Any], paper: bool = True) -> str:
         "hard_negative": "FPR 0.171",
         "uniform": "FPR 0.000",
     }
-    lines = [f"AUROC {metrics['auroc']:.4f} on {metrics['samples']} validation samples"]
+    split = metrics.get("split", "validation")
+    lines = [f"AUROC {metrics['auroc']:.4f} on {metrics['samples']} {split} samples"]
     for name in ("f1", "recall"):
         r = metrics[name]
         lines.append(
