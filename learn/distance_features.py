@@ -8,11 +8,14 @@ to be close to coal's distances, from either side:
   primitive (an obstacle, the gripper's cylinder, an arm capsule), the pair's distance is the
   smallest signed distance of a point to the primitive (never below the true distance while
   apart; with 128 points, above it by up to 3 mm at the median and 1.3 cm at the 99th
-  percentile on the longest UR5 links, over 30,000 supine states);
+  percentile on the longest UR5 links, over 30,000 supine states). Inside, a shallow overlap
+  between sampled points can still read positive (about one colliding mesh-gripper state in
+  ten, by up to 1 cm, on random seated states), which the network has to learn around;
 - a round body (an arm capsule, a sphere) against a box or cylinder: the smallest signed
   distance of points along its segment (``segment_spacing_m`` apart) minus its radius;
 - round against round: exact segment-to-segment distance minus both radii;
-- a cylinder against a box: points on its rims and caps;
+- a cylinder against a box: 128 points on it, most on its rims (a face meets them first), the
+  rest on side lines and cap rings;
 - mesh against mesh (robot self-pairs): the segment distance of their proxy capsules (these
   bound the meshes, so that distance is low by their slack).
 
@@ -71,19 +74,40 @@ def surface_points(vertices: np.ndarray, triangles: np.ndarray, spacing_m: float
     return np.concatenate(out)
 
 
-def _cylinder_points(radius: float, half_length: float, per_rim: int = 24) -> np.ndarray:
-    """Points on both rims and both cap centres of a cylinder along z (its own frame)."""
-    a = np.linspace(0.0, 2.0 * math.pi, per_rim, endpoint=False)
-    rim = np.stack([radius * np.cos(a), radius * np.sin(a), np.zeros(per_rim)], axis=1)
-    ends = [np.array([0.0, 0.0, z]) for z in (-half_length, half_length)]
-    return np.concatenate([rim + e for e in ends] + [e[None] for e in ends])
+def _cylinder_points(
+    radius: float, half_length: float, per_rim: int = 28, lines: int = 10, heights: int = 5
+) -> np.ndarray:
+    """128 points on a cylinder along z (its own frame): ``per_rim`` on each rim (where a solid's
+    face meets it first), ``lines`` side lines at ``heights`` inner heights, and each cap's
+    centre and a ring of ``lines`` at half the radius."""
+
+    def ring(n: int, rho: float, z: float) -> np.ndarray:
+        a = np.linspace(0.0, 2.0 * math.pi, n, endpoint=False)
+        return np.stack([rho * np.cos(a), rho * np.sin(a), np.full(n, z)], axis=1)
+
+    pts = [ring(per_rim, radius, z) for z in (-half_length, half_length)]
+    pts += [
+        ring(lines, radius, z) for z in np.linspace(-half_length, half_length, heights + 2)[1:-1]
+    ]
+    for z in (-half_length, half_length):
+        pts += [np.array([[0.0, 0.0, z]]), ring(lines, 0.5 * radius, z)]
+    return np.concatenate(pts)
 
 
-def _box_points(half: np.ndarray) -> np.ndarray:
-    """Corners and edge midpoints of a box (its own frame)."""
-    g = np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij")).reshape(3, -1).T
-    g = g[np.count_nonzero(g, axis=1) >= 2]  # corners (3 non-zero) and edge midpoints (2)
-    return g * np.asarray(half)
+def _box_points(half: np.ndarray, spacing_m: float) -> np.ndarray:
+    """Points over the whole surface of a box (its own frame), about ``spacing_m`` apart on
+    each face (corners and edges included)."""
+    half = np.asarray(half, dtype=float)
+    axes = [np.linspace(-h, h, max(2, math.ceil(2.0 * h / spacing_m) + 1)) for h in half]
+    faces = []
+    for k in range(3):
+        i, j = [m for m in range(3) if m != k]
+        u, v = np.meshgrid(axes[i], axes[j], indexing="ij")
+        for sign in (-1.0, 1.0):
+            face = np.zeros((u.size, 3))
+            face[:, i], face[:, j], face[:, k] = u.ravel(), v.ravel(), sign * half[k]
+            faces.append(face)
+    return np.unique(np.concatenate(faces), axis=0)
 
 
 def segment_distance(
@@ -127,7 +151,9 @@ def _signed_distance(kind: int, q: torch.Tensor, size: torch.Tensor) -> torch.Te
     else:  # cylinder along z
         radial = torch.sqrt(q[..., 0] ** 2 + q[..., 1] ** 2 + _EPS)
         d = torch.stack([radial - size[..., 0], q[..., 2].abs() - size[..., 1]], dim=-1)
-    outside = torch.sqrt((d.clamp_min(0.0) ** 2).sum(-1) + _EPS) - math.sqrt(_EPS)
+    sq = (d.clamp_min(0.0) ** 2).sum(-1)
+    positive = sq > 0.0
+    outside = torch.where(positive, torch.sqrt(torch.where(positive, sq, 1.0)), 0.0)
     return outside + d.max(dim=-1).values.clamp_max(0.0)
 
 
@@ -159,6 +185,9 @@ class DistanceFeatures(nn.Module):
         "pair_count",  # () number of collision pairs
     )
     CHUNK = 1024  # states per evaluation chunk (bounds the memory of the point arrays)
+    # precision of the point distances: float32 resolves 1e-7 m here at half the cost; float64
+    # for finite-difference checks
+    point_dtype: torch.dtype = torch.float32
 
     def __init__(self, tensors: dict[str, torch.Tensor]) -> None:
         super().__init__()
@@ -231,6 +260,11 @@ class DistanceFeatures(nn.Module):
                     "pair": k,
                 }
             )
+        if not groups:
+            raise ValueError("the model has no pair of a body against a primitive")
+        empty = [model.pairs[k] for k, v in seg_items.items() if not v]
+        if empty:
+            raise ValueError(f"pairs without proxy capsules: {empty}")
         groups.sort(key=lambda g: (g["kind"], g["pair"]))
         width = max(len(g["points"]) for g in groups)
         f64, i64 = torch.float64, torch.int64
@@ -295,7 +329,8 @@ class DistanceFeatures(nn.Module):
             body["segments"] = [(c.a, c.b, c.radius_m) for c in proxy.capsules if c.owner == owner]
             return body
         if isinstance(g, coal.Box):
-            kind, size, local = _BOX, np.array(g.halfSide), _box_points(np.array(g.halfSide))
+            kind, size = _BOX, np.array(g.halfSide)
+            local = farthest_points(_box_points(size, spacing_m), mesh_points)
         elif isinstance(g, coal.Sphere):
             kind, size, local = _SPHERE, np.array([g.radius, 0.0, 0.0]), np.zeros((1, 3))
         elif isinstance(g, coal.Cylinder):
@@ -332,30 +367,33 @@ class DistanceFeatures(nn.Module):
         return self._distances(poses)
 
     def _distances(self, poses: torch.Tensor) -> torch.Tensor:
-        dt = poses.dtype
+        # points in `point_dtype` (the bulk of the work); segment pairs in float64, whose
+        # parallel-segment test needs the precision
         values = []
         if len(self.pair):
-            Tp = poses[:, self.point_joint]  # (N, G, 4, 4)
-            Tb = poses[:, self.body_joint] @ self.placement.to(dt)
+            P = poses.to(self.point_dtype)
+            Tp = P[:, self.point_joint]  # (N, G, 4, 4)
+            Tb = P[:, self.body_joint] @ self.placement.to(self.point_dtype)
             Rb_t = Tb[..., :3, :3].transpose(-1, -2)
             R = Rb_t @ Tp[..., :3, :3]  # point frame -> primitive frame
             t = (Rb_t @ (Tp[..., :3, 3] - Tb[..., :3, 3])[..., None]).squeeze(-1)
-            q = self.points.to(dt) @ R.transpose(-1, -2) + t[:, :, None, :]  # (N, G, K, 3)
-            size = self.size.to(dt)[None, :, None, :]
+            q = self.points.to(self.point_dtype) @ R.transpose(-1, -2) + t[:, :, None, :]
+            size = self.size.to(self.point_dtype)[None, :, None, :]
             d = torch.cat(
                 [_signed_distance(k, q[:, a:b], size[:, a:b]) for k, a, b in self._slices], dim=1
             )
-            values.append((d - self.offset.to(dt)).min(dim=-1).values)
+            d = (d - self.offset.to(self.point_dtype)).min(dim=-1).values
+            values.append(d.to(poses.dtype))
         if len(self.seg_pair):
-            ends = []
-            for local in (self.seg_a, self.seg_b):
-                T = poses[:, self.seg_joint]
-                ends.append((T[..., :3, :3] @ local.to(dt)[..., None]).squeeze(-1) + T[..., :3, 3])
-            A, B = ends
+            T = poses.to(torch.float64)[:, self.seg_joint]  # (N, S, 4, 4)
+            A, B = (
+                (T[..., :3, :3] @ local.to(torch.float64)[..., None]).squeeze(-1) + T[..., :3, 3]
+                for local in (self.seg_a, self.seg_b)
+            )
             ia, ib = self.seg_item_a, self.seg_item_b
             d = segment_distance(A[:, ia], B[:, ia], A[:, ib], B[:, ib])
-            d = d - (self.seg_radius[ia] + self.seg_radius[ib]).to(dt)
-            values.append(d.min(dim=-1).values)
+            d = d - (self.seg_radius[ia] + self.seg_radius[ib]).to(torch.float64)
+            values.append(d.min(dim=-1).values.to(poses.dtype))
         return torch.cat(values, dim=1)[:, self._order]
 
 

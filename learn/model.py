@@ -112,7 +112,7 @@ class CheckerNet(nn.Module):
         poses = self.kinematics.poses(x64)
         parts = [z, contact_features(self.kinematics, x64, poses).to(dtype)]
         if self.distances is not None:
-            distances = self.distances(poses.to(torch.float32))
+            distances = self.distances(poses)
             parts.append(distance_features(distances).to(dtype))
         return torch.cat(parts, dim=1)
 

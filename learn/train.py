@@ -77,7 +77,8 @@ class TrainConfig:
 
 @dataclass
 class TrainResult:
-    """A trained checker and its validation metrics."""
+    """A trained checker and its validation metrics (``train_time_s``: wall time of the
+    training loop, including computing the network inputs once)."""
 
     net: CheckerNet
     config: TrainConfig

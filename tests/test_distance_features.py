@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import coal
 import numpy as np
 import pytest
@@ -9,8 +11,11 @@ import torch
 
 from learn import LearnedChecker, TrainConfig, load_checkpoint, save_checkpoint, train
 from learn.distance_features import (
+    _BOX,
     DISTANCE_SCALES_M,
     DistanceFeatures,
+    _cylinder_points,
+    _signed_distance,
     distance_feature_count,
     distance_features,
     farthest_points,
@@ -56,8 +61,8 @@ def test_distances_bracket_coal_per_pair_kind(setup):
         kinds = {_kind(system, pair.first), _kind(system, pair.second)}
         free = C[:, k] > 1e-3
         d, c = D[free, k], C[free, k]
-        if kinds == {"mesh"}:
-            key, low, high = "mesh-mesh", -np.inf, 1e-6
+        if kinds == {"mesh"}:  # bounding capsules: low by their slack (at most 12 cm here)
+            key, low, high = "mesh-mesh", -0.15, 1e-6
         elif "mesh" in kinds:
             key, low, high = "mesh-primitive", -1e-5, 0.03
         elif kinds <= {"capsule", "sphere"}:
@@ -70,6 +75,42 @@ def test_distances_bracket_coal_per_pair_kind(setup):
         assert np.all(d - c >= low), (pair, (d - c).min())
         assert np.all(d - c <= high), (pair, (d - c).max())
     assert {"mesh-mesh", "mesh-primitive", "round-round", "round-solid", "solid-solid"} <= seen
+
+
+def test_gripper_against_solids_over_many_states(setup):
+    """The gripper's cylinder against every box (a solid-solid pair, from points on it)."""
+    system, kin, dist = setup
+    pairs = [
+        k
+        for k, p in enumerate(system.model.pairs)
+        if {_kind(system, p.first), _kind(system, p.second)} == {"cylinder", "box"}
+    ]
+    assert pairs
+    X = _states(system, 2000, 10)
+    with torch.no_grad():
+        D = dist(kin.poses(torch.as_tensor(X))).numpy()[:, pairs]
+    C = np.array([system.model.distances(x, np.array(pairs)) for x in X])
+    free, hit = C > 1e-3, C < -3e-3
+    assert hit.any() and free.any()
+    assert np.all(D[free] - C[free] >= -1e-5) and np.all(D[free] - C[free] <= 6e-3)
+    assert np.all(D[hit] < 0.0)  # every overlap deeper than 3 mm is seen
+
+
+def test_cylinder_points_see_a_box_edge_across_its_side():
+    """A box edge 1 cm into the middle of a cylinder's side, away from both rims, overlaps."""
+    r, h = 0.035, 0.0585
+    pts = torch.as_tensor(_cylinder_points(r, h))
+    assert pts.shape == (128, 3)
+    # the box's edge (its local x = z = -0.1 m) runs along y through (r - 1 cm, *, 0); the box
+    # is turned 45 degrees about y, so the edge points into the cylinder's side
+    c, s = np.cos(np.pi / 4), np.sin(np.pi / 4)
+    R = torch.tensor([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]], dtype=torch.float64)
+    half = torch.tensor([0.1, 0.2, 0.1], dtype=torch.float64)
+    edge = torch.tensor([r - 0.01, 0.0, 0.0], dtype=torch.float64)
+    centre = edge - R @ torch.tensor([-0.1, 0.0, -0.1], dtype=torch.float64)
+    sdf = _signed_distance(_BOX, (pts - centre) @ R, half)  # R^T (p - centre), as rows
+    assert float(sdf.min()) == pytest.approx(-0.01 / np.sqrt(2), abs=2e-3)  # a side point
+    assert float(sdf[:56].min()) > 0.01  # the rims alone would miss it
 
 
 def test_distances_are_negative_where_primitives_overlap(setup):
@@ -93,6 +134,8 @@ def test_distances_are_negative_where_primitives_overlap(setup):
 
 def test_distance_gradients_match_finite_differences(setup):
     system, kin, dist = setup
+    dist = copy.deepcopy(dist)
+    dist.point_dtype = torch.float64
     X = _states(system, 3, 9)
     for x in X:
         xt = torch.as_tensor(x[None]).requires_grad_(True)
