@@ -22,13 +22,28 @@ from planners import CRRTConnectOptions, plan, sample_goal
 from toolkit import CoupledSystem
 
 
-def throughput(checker: LearnedChecker, system: CoupledSystem, n: int = 20000) -> float:
-    """States per second of batched probability inference."""
+def throughput(
+    checker: LearnedChecker, system: CoupledSystem, n: int = 20000, singles: int = 300
+) -> tuple[float, float]:
+    """States per second of batched probability inference on ``n`` random states, and the
+    time [s] of one call with a single state (mean over ``singles``)."""
     x = np.random.default_rng(0).uniform(system.model.x_lower, system.model.x_upper, (n, 10))
     checker.probability(x[:100])
     t = time.perf_counter()
     checker.probability(x)
-    return n / (time.perf_counter() - t)
+    batched = n / (time.perf_counter() - t)
+    t = time.perf_counter()
+    for state in x[:singles]:
+        checker.probability(state)
+    return batched, (time.perf_counter() - t) / singles
+
+
+def analytic_time_s(system: CoupledSystem, states: np.ndarray) -> float:
+    """Mean time [s] of the analytical validity test on ``states``."""
+    t = time.perf_counter()
+    for x in states:
+        system.validity.is_valid(x)
+    return (time.perf_counter() - t) / len(states)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -46,11 +61,16 @@ def main(argv: list[str] | None = None) -> int:
         help="skip the planner's first direct start-goal connection, so that every "
         "plan samples and the checker is consulted",
     )
+    ap.add_argument(
+        "--throughput-only", action="store_true", help="only measure the inference speed"
+    )
     ap.add_argument("--json")
     args = ap.parse_args(argv)
     system = CoupledSystem(args.scene)
     start = system.rest_state()
     rows = []
+    if args.throughput_only:
+        args.thresholds = []
     for thr in args.thresholds:
         checker = LearnedChecker(args.checkpoint, thr, scene=system.scene.name)
         for mode in args.modes:
@@ -86,7 +106,10 @@ def main(argv: list[str] | None = None) -> int:
                         "acceptance_rate": accepted / offered if offered else None,
                     }
                 )
-    tput = throughput(LearnedChecker(args.checkpoint, "f1"), system)
+    tput, single_s = throughput(LearnedChecker(args.checkpoint, "f1"), system)
+    # the analytical test on valid states (the full collision check), for comparison
+    valid = [sample_goal(system, np.random.default_rng(args.goal_seed + i)) for i in range(100)]
+    analytic_s = analytic_time_s(system, np.array(valid))
     print(
         f"{'scene':7} {'mode':8} {'threshold':>14} {'success':>9} {'median s':>9} "
         f"{'mean s':>8} {'accept':>7}"
@@ -98,10 +121,22 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['success']:>4}/{r['trials']:<4} {r['median_time_s']:9.3f} "
             f"{r['mean_time_s']:8.3f} {acc:>7}"
         )
-    print(f"batched inference: {tput:,.0f} states/s")
+    print(
+        f"batched inference: {tput:,.0f} states/s; one state per call: {single_s * 1e6:,.0f} us; "
+        f"analytical test on valid states: {analytic_s * 1e6:,.0f} us"
+    )
     if args.json:
         with open(args.json, "w", encoding="utf-8") as f:
-            json.dump({"rows": rows, "states_per_s": tput}, f, indent=2)
+            json.dump(
+                {
+                    "rows": rows,
+                    "states_per_s": tput,
+                    "single_state_s": single_s,
+                    "analytic_valid_state_s": analytic_s,
+                },
+                f,
+                indent=2,
+            )
     return 0
 
 
