@@ -18,7 +18,6 @@ import numpy as np
 
 from toolkit import (
     PROJECTOR_NAMES,
-    CheckpointError,
     CoupledSystem,
     StateError,
     ToolkitError,
@@ -292,16 +291,13 @@ def run_train(args: argparse.Namespace) -> int:
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
+    from learn.checker import require_scene
     from learn.dataset import Dataset
     from learn.train import evaluate, format_metrics, load_checkpoint
 
     checkpoint = load_checkpoint(args.checkpoint)
     data = Dataset.concatenate([Dataset.load(p) for p in args.data])
-    if checkpoint.net.kinematics is not None and data.scene != checkpoint.scene:
-        raise CheckpointError(
-            f"checkpoint was trained on scene {checkpoint.scene!r} with its kinematics; "
-            f"the dataset is of scene {data.scene!r}"
-        )
+    require_scene(checkpoint, data.scene)
     metrics = evaluate(checkpoint.net, data, np.arange(len(data)), checkpoint.thresholds)
     metrics["split"] = "evaluation"
     out = {

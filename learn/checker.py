@@ -13,6 +13,16 @@ from toolkit import CheckpointError
 THRESHOLD_NAMES: tuple[str, ...] = ("f1", "recall")
 
 
+def require_scene(checkpoint: Checkpoint, scene: str) -> None:
+    """Raise `CheckpointError` when a checkpoint that holds a scene's kinematics (contact or
+    distance features) is used on another scene."""
+    if checkpoint.scene and checkpoint.scene != scene and checkpoint.net.kinematics is not None:
+        raise CheckpointError(
+            f"checkpoint was trained on scene {checkpoint.scene!r} with its kinematics; "
+            f"it cannot check scene {scene!r}"
+        )
+
+
 def resolve_threshold(checkpoint: Checkpoint, threshold: str | float) -> float:
     """A stored operating point by name (``f1``, ``recall``) or an explicit value in [0, 1]."""
     if isinstance(threshold, str) and threshold in checkpoint.thresholds:
@@ -46,16 +56,8 @@ class LearnedChecker:
         self.checkpoint = (
             checkpoint if isinstance(checkpoint, Checkpoint) else load_checkpoint(checkpoint)
         )
-        if (
-            scene is not None
-            and self.checkpoint.scene
-            and self.checkpoint.scene != scene
-            and self.checkpoint.net.kinematics is not None
-        ):
-            raise CheckpointError(
-                f"checkpoint was trained on scene {self.checkpoint.scene!r} with its kinematics; "
-                f"it cannot check scene {scene!r}"
-            )
+        if scene is not None:
+            require_scene(self.checkpoint, scene)
         self.threshold = resolve_threshold(self.checkpoint, threshold)
         self.net = self.checkpoint.net.eval()
 

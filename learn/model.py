@@ -123,6 +123,10 @@ class CheckerNet(nn.Module):
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return self.heads(self.inputs(x))
 
+    def unstandardise(self, standard: torch.Tensor) -> torch.Tensor:
+        """Residual predictions in their units (see `RESIDUAL_TARGETS`) from standardised ones."""
+        return standard * self.target_std + self.target_mean
+
     def residuals(self, x: torch.Tensor) -> torch.Tensor:
         """Predicted residuals in their units (see `RESIDUAL_TARGETS`)."""
-        return self.regressor(self.inputs(x)) * self.target_std + self.target_mean
+        return self.unstandardise(self.regressor(self.inputs(x)))

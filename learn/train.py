@@ -122,7 +122,7 @@ def predict(net: CheckerNet, x: np.ndarray, batch: int = 8192) -> tuple[np.ndarr
             xb = torch.as_tensor(x[i : i + batch], dtype=torch.float64)
             logit, standard = net.heads(net.inputs(xb))
             probs.append(torch.sigmoid(logit).numpy())
-            res.append((standard * net.target_std + net.target_mean).numpy())
+            res.append(net.unstandardise(standard).numpy())
     return np.concatenate(probs).astype(float), np.concatenate(res).astype(float)
 
 
@@ -157,23 +157,18 @@ def evaluate(
     return out
 
 
-def scene_kinematics(data: Dataset) -> TorchKinematics:
-    """Kinematics of a single-scene dataset's scene (for contact features)."""
-    if "+" in data.scene:
-        raise ValueError("contact features need a single-scene dataset, got " + data.scene)
-    return TorchKinematics.from_model(CoupledSystem(data.scene).model)
-
-
 def scene_features(
     data: Dataset, features: str
 ) -> tuple[TorchKinematics | None, DistanceFeatures | None]:
-    """The scene-specific feature modules that ``features`` needs for ``data``."""
+    """The scene-specific feature modules that ``features`` needs for ``data`` (kinematics for
+    contact and distance features, collision geometry for distance features)."""
     if features == "joints":
         return None, None
-    kin = scene_kinematics(data)
-    if features == "contact":
-        return kin, None
-    return kin, DistanceFeatures.from_model(CoupledSystem(data.scene).model)
+    if "+" in data.scene:
+        raise ValueError(f"{features} features need a single-scene dataset, got {data.scene}")
+    model = CoupledSystem(data.scene).model
+    kin = TorchKinematics.from_model(model)
+    return kin, (DistanceFeatures.from_model(model) if features == "distance" else None)
 
 
 def network_inputs(net: CheckerNet, x: np.ndarray, batch: int = 8192) -> torch.Tensor:
