@@ -69,9 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     system = CoupledSystem(args.scene)
     start = system.rest_state()
     rows = []
-    if args.throughput_only:
-        args.thresholds = []
-    for thr in args.thresholds:
+    for thr in [] if args.throughput_only else args.thresholds:
         checker = LearnedChecker(args.checkpoint, thr, scene=system.scene.name)
         for mode in args.modes:
             for n in args.trials:
