@@ -85,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
                         options=CRRTConnectOptions(
                             checker_mode=mode, try_direct=not args.no_direct
                         ),
-                        checker=checker,
+                        checker=None if mode == "off" else checker,
                     )
                     ok += r.success
                     times.append(r.planning_time_s)

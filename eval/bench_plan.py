@@ -90,7 +90,7 @@ def run_variant(
     """Plan ``trials`` queries with one variant; return its summary row."""
     start = system.rest_state()
     times, ok, calls, succ, pos, rot = [], 0, 0, 0, [], []
-    options = CRRTConnectOptions(sampler=variant.sampler)
+    options = CRRTConnectOptions(sampler=variant.sampler) if variant.planner == "crrtc" else None
     for i in tqdm(
         range(trials),
         desc=f"{system.scene.name} {variant.label}",

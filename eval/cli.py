@@ -13,11 +13,12 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 
 from toolkit import (
-    PROJECTOR_NAMES,
+    ArgumentError,
     CoupledSystem,
     StateError,
     ToolkitError,
@@ -37,34 +38,57 @@ def _vector(text: str, name: str) -> np.ndarray:
     return np.array(values)
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are `ArgumentError`s (one line, exit code 2)."""
+
+    def error(self, message: str) -> NoReturn:
+        raise ArgumentError(self.prog, message)
+
+
 def _add_plan(sub: argparse._SubParsersAction) -> None:
+    from planners.plan import GOAL_MODES
+    from planners.registry import PLANNERS, all_of, planner_names
+
+    groups: dict[tuple[str, ...], list[str]] = {}
+    for spec in PLANNERS.values():
+        groups.setdefault(spec.spaces, []).append(spec.name)
+    spaces = "; ".join(
+        f"{n[0]}{' etc.' * (len(n) > 1)}: {'|'.join(sp)}" for sp, n in groups.items()
+    )
     p = sub.add_parser("plan", help="plan a motion of the arm on a scene")
     p.add_argument("--scene", default="supine", help="supine, seated, or a scene TOML path")
     p.add_argument("--seed", type=int, default=0, help="planner random seed")
     p.add_argument("--start", help="start state: 10 comma-separated angles [rad] (default: rest)")
     p.add_argument("--goal", help="goal state: 10 comma-separated angles [rad] (default: sampled)")
     p.add_argument("--goal-seed", type=int, help="seed of the goal sampler (default: --seed)")
-    p.add_argument("--goal-mode", default="arm", help="arm (any robot branch) or state (exact)")
     p.add_argument(
-        "--planner", default="crrtc", help="crrtc, mppi, or an OMPL planner (RRTConnect, ...)"
+        "--goal-mode",
+        default="arm",
+        choices=GOAL_MODES,
+        help="arm (any robot branch, default) or state (exact)",
     )
-    p.add_argument("--space", help="crrtc: chart|joint; OMPL: atlas|projected|tangent_bundle")
-    p.add_argument("--projector", default="analytic", help="|".join(PROJECTOR_NAMES))
+    p.add_argument("--planner", default="crrtc", choices=planner_names(), help="default: crrtc")
+    p.add_argument(
+        "--space",
+        choices=all_of("spaces"),
+        help=f"the planner's, its first by default: {spaces}",
+    )
+    p.add_argument("--projector", default="analytic", choices=all_of("projectors"))
     p.add_argument(
         "--time-limit",
         type=float,
         default=None,
-        help="search time limit [s] (default: 30 for mppi, else 10)",
+        help="search time limit [s] (default: the planner's, 30 for mppi, else 10)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout, only")
     p.add_argument("-o", "--output", help="also write the JSON result to this file")
     p.add_argument("--checker", help="learned-checker checkpoint (from m4c train)")
     p.add_argument(
         "--checker-mode",
-        default=None,
-        help="off|filter|learned|bias (default: filter with --checker, else off)",
+        choices=all_of("checker_modes"),
+        help="default: filter with --checker, else off (OMPL planners: no bias)",
     )
-    p.add_argument("--threshold", default="f1", help="f1, recall, or a probability in [0, 1]")
+    p.add_argument("--threshold", help="f1 (default), recall, or a probability in [0, 1]")
 
 
 def _add_dataset(sub: argparse._SubParsersAction) -> None:
@@ -123,7 +147,7 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="m4c", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="m4c", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     _add_plan(sub)
     _add_export(sub)
@@ -151,10 +175,24 @@ def _summary(out: dict) -> str:
 
 
 def run_plan(args: argparse.Namespace) -> int:
-    from planners.crrtc import CRRTConnectOptions
     from planners.goals import sample_goal
     from planners.plan import plan
+    from planners.registry import planner_spec
 
+    spec = planner_spec(args.planner)
+    if args.goal and args.goal_seed is not None:
+        raise ArgumentError("--goal-seed", "has no effect with --goal")
+    if not args.checker and args.checker_mode not in (None, "off"):
+        raise ArgumentError("--checker-mode", f"{args.checker_mode!r} needs --checker CHECKPOINT")
+    if not args.checker and args.threshold is not None:
+        raise ArgumentError("--threshold", "needs --checker CHECKPOINT")
+    if args.checker and not spec.uses_checker:
+        raise ArgumentError("--checker", f"{spec.name} cannot use a learned checker")
+    options = spec.options(args.checker_mode or ("filter" if args.checker else "off"))
+    if args.time_limit is not None and not (math.isfinite(args.time_limit) and args.time_limit > 0):
+        raise ArgumentError(
+            "--time-limit", f"must be a positive number of seconds, not {args.time_limit}"
+        )
     system = CoupledSystem(load_scene(args.scene))
     start = _vector(args.start, "start") if args.start else system.rest_state()
     if args.goal:
@@ -163,19 +201,11 @@ def run_plan(args: argparse.Namespace) -> int:
         goal_seed = args.seed if args.goal_seed is None else args.goal_seed
         ref = system.model.check_state(start, "start")
         goal = sample_goal(system, np.random.default_rng(goal_seed), reference=ref)
-    if args.time_limit is None:
-        args.time_limit = 30.0 if args.planner == "mppi" else 10.0
-    if not (math.isfinite(args.time_limit) and args.time_limit > 0):
-        raise StateError(
-            f"must be a positive number of seconds, got {args.time_limit}", "--time-limit"
-        )
-    checker, mode = None, args.checker_mode or ("filter" if args.checker else "off")
+    checker = None
     if args.checker:
         from learn.checker import LearnedChecker
 
-        checker = LearnedChecker(args.checker, args.threshold, scene=system.scene.name)
-    elif mode != "off":
-        raise StateError(f"checker mode {mode!r} needs --checker CHECKPOINT", "--checker-mode")
+        checker = LearnedChecker(args.checker, args.threshold or "f1", scene=system.scene.name)
     result = plan(
         system,
         start,
@@ -186,7 +216,7 @@ def run_plan(args: argparse.Namespace) -> int:
         time_limit_s=args.time_limit,
         seed=args.seed,
         goal_mode=args.goal_mode,
-        options=CRRTConnectOptions(checker_mode=mode),
+        options=options,
         checker=checker,
     )
     out = result.to_json()
@@ -249,8 +279,7 @@ def _hidden(text: str) -> tuple[int, ...]:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from learn.dataset import Dataset
-    from learn.train import TrainConfig, format_metrics, plot_roc, save_checkpoint, train
+    from learn import Dataset, TrainConfig, format_metrics, plot_roc, save_checkpoint, train
 
     data = Dataset.concatenate([Dataset.load(p) for p in args.data])
     config = TrainConfig(
@@ -291,9 +320,8 @@ def run_train(args: argparse.Namespace) -> int:
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
+    from learn import Dataset, evaluate, format_metrics, load_checkpoint
     from learn.checker import require_scene
-    from learn.dataset import Dataset
-    from learn.train import evaluate, format_metrics, load_checkpoint
 
     checkpoint = load_checkpoint(args.checkpoint)
     data = Dataset.concatenate([Dataset.load(p) for p in args.data])
@@ -315,8 +343,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
     try:
+        args = build_parser().parse_args(argv)
         if args.command == "plan":
             return run_plan(args)
         if args.command == "dataset":

@@ -15,16 +15,11 @@ from dataclasses import replace
 
 import numpy as np
 
+from learn.checkpoint import save_checkpoint
 from learn.dataset import Dataset
 from learn.onpolicy import OnPolicyConfig, harvest
-from learn.train import (
-    TrainConfig,
-    format_metrics,
-    predict,
-    save_checkpoint,
-    split_indices,
-    train,
-)
+from learn.report import format_metrics
+from learn.train import TrainConfig, train
 from toolkit import CoupledSystem
 
 
@@ -65,10 +60,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     result = train(data, config)
     save_checkpoint(result, args.checkpoint_out, extra={"on_policy_states": len(on)})
-    n_base = len(base)
-    _, val = split_indices(len(data), config.val_fraction, np.random.default_rng(config.seed))
-    val_on = val[val >= n_base]
-    probs, _ = predict(result.net, data.x[val_on])
+    val_on = result.validation_indices[result.validation_indices >= len(base)]
+    probs, _ = result.net.predict(data.x[val_on])
     report = {
         "on_policy_states": len(on),
         "on_policy_valid": int(on.valid.sum()),

@@ -1,18 +1,12 @@
 """Learned constraint checking: dataset, MLP, training and calibration, planner-facing checker."""
 
 from learn.checker import THRESHOLD_NAMES, LearnedChecker, resolve_threshold
+from learn.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from learn.dataset import SOURCES, Dataset, DatasetConfig, generate_dataset
-from learn.metrics import auroc, per_source, rates, recall_threshold, sweep_f1_threshold
+from learn.metrics import auroc, evaluate, per_source, rates, recall_threshold, sweep_f1_threshold
 from learn.model import FEATURES, RESIDUAL_TARGETS, CheckerNet, NetConfig
-from learn.train import (
-    Checkpoint,
-    TrainConfig,
-    TrainResult,
-    format_metrics,
-    load_checkpoint,
-    save_checkpoint,
-    train,
-)
+from learn.report import format_metrics, plot_roc
+from learn.train import TrainConfig, TrainResult, train
 
 __all__ = [
     "FEATURES",
@@ -28,10 +22,12 @@ __all__ = [
     "TrainConfig",
     "TrainResult",
     "auroc",
+    "evaluate",
     "format_metrics",
     "generate_dataset",
     "load_checkpoint",
     "per_source",
+    "plot_roc",
     "rates",
     "recall_threshold",
     "resolve_threshold",

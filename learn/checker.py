@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from learn.train import Checkpoint, load_checkpoint
+from learn.checkpoint import Checkpoint, load_checkpoint
 from toolkit import CheckpointError
 
 THRESHOLD_NAMES: tuple[str, ...] = ("f1", "recall")
@@ -62,28 +62,23 @@ class LearnedChecker:
         self.net = self.checkpoint.net.eval()
 
     @staticmethod
-    def _as_batch(x: np.ndarray) -> torch.Tensor:
-        arr = np.asarray(x, dtype=float)
-        if arr.ndim == 1:
-            arr = arr[None]
+    def _as_batch(x: np.ndarray) -> np.ndarray:
+        arr = np.atleast_2d(np.asarray(x, dtype=float))
         if arr.ndim != 2 or arr.shape[1] != 10:
             raise ValueError(f"expected states of shape (N, 10), got {arr.shape}")
-        return torch.as_tensor(arr, dtype=torch.float64)
+        return arr
 
     def probability(self, x: np.ndarray) -> np.ndarray:
         """Predicted validity probability (N,) of states (N, 10)."""
-        with torch.no_grad():
-            logit, _ = self.net(self._as_batch(x))
-        return torch.sigmoid(logit).numpy().astype(float)
+        return self.net.predict(self._as_batch(x))[0]
 
     def residuals(self, x: np.ndarray) -> np.ndarray:
         """Predicted (log10 pos [m], log10 rot [rad], min distance [m], ROM margin [rad]) (N, 4)."""
-        with torch.no_grad():
-            return self.net.residuals(self._as_batch(x)).numpy().astype(float)
+        return self.net.predict(self._as_batch(x))[1]
 
     def residual_gradient(self, x: np.ndarray) -> np.ndarray:
         """Gradient (N, 10) of the predicted log10 contact errors (position + rotation)."""
-        xt = self._as_batch(x).requires_grad_(True)
+        xt = torch.as_tensor(self._as_batch(x)).requires_grad_(True)
         r = self.net.residuals(xt)
         (r[:, 0] + r[:, 1]).sum().backward()
         assert xt.grad is not None
@@ -95,7 +90,7 @@ class LearnedChecker:
         Normalised gradient steps of ``step_rad`` (max over joints), halved whenever the
         prediction stops decreasing; meant to run before the analytical projector.
         """
-        cur = np.array(self._as_batch(x).numpy())
+        cur = self._as_batch(x).copy()
         step = np.full(len(cur), step_rad)
         pred = self.residuals(cur)[:, :2].sum(axis=1)
         for _ in range(steps):

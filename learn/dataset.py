@@ -99,6 +99,18 @@ class Dataset:
     def __len__(self) -> int:
         return len(self.x)
 
+    def residual_targets(self) -> np.ndarray:
+        """The residual predictor's targets (N, 4) in the units of `learn.RESIDUAL_TARGETS`."""
+        return np.stack(
+            [
+                np.log10(self.residual_pos_m + 1e-9),
+                np.log10(self.residual_rot_rad + 1e-9),
+                np.clip(self.min_distance_m, -0.5, 0.5),
+                self.rom_margin_rad,
+            ],
+            axis=1,
+        )
+
     def digest(self) -> str:
         """SHA-256 of the states and labels (identifies the data a checkpoint was trained on)."""
         h = hashlib.sha256()
@@ -198,23 +210,20 @@ def _init_worker(scene: Scene) -> None:
     _worker_system = CoupledSystem(scene)
 
 
-def rom_margin(system: CoupledSystem, x: np.ndarray) -> float:
-    """Smallest distance of an arm joint to the edge of its range [rad] (negative outside)."""
+def label_states(system: CoupledSystem, xs: np.ndarray) -> dict[str, np.ndarray]:
+    """The analytical label and continuous labels of states ``xs`` (N, 10), keyed by the
+    `Dataset` field they fill (``rom_margin_rad``: smallest distance of an arm joint to the edge
+    of its range, negative outside)."""
+    xs = np.asarray(xs, dtype=float).reshape(-1, 10)
+    errors = [system.constraint.error(x) for x in xs]
     lo, hi = system.model.x_lower[6:], system.model.x_upper[6:]
-    return float(np.min(np.minimum(x[6:] - lo, hi - x[6:])))
-
-
-def label(system: CoupledSystem, x: np.ndarray) -> tuple[bool, float, float, float, float]:
-    """Analytical label and continuous labels of one state."""
-    err = system.constraint.error(x)
-    dmin, _ = system.model.min_distance(x)
-    return (
-        bool(system.validity.is_valid(x).valid),
-        err.pos_m,
-        err.rot_rad,
-        dmin,
-        rom_margin(system, x),
-    )
+    return {
+        "valid": np.array([bool(system.validity.is_valid(x).valid) for x in xs], dtype=bool),
+        "residual_pos_m": np.array([e.pos_m for e in errors], dtype=float),
+        "residual_rot_rad": np.array([e.rot_rad for e in errors], dtype=float),
+        "min_distance_m": np.array([system.model.min_distance(x)[0] for x in xs], dtype=float),
+        "rom_margin_rad": np.minimum(xs[:, 6:] - lo, hi - xs[:, 6:]).min(axis=1),
+    }
 
 
 def _run_chunk(chunk: _Chunk, system: CoupledSystem | None = None) -> dict[str, Any]:
@@ -271,13 +280,12 @@ def _run_chunk(chunk: _Chunk, system: CoupledSystem | None = None) -> dict[str, 
     for _ in range(chunk.uniform):
         rows.append((rng.uniform(m.x_lower, m.x_upper), "uniform", ""))
     xs = np.array([r[0] for r in rows])
-    labels = np.array([label(system, x) for x in xs])
     return {
         "index": chunk.index,
         "x": xs,
         "source": np.array([r[1] for r in rows]),
         "projector": np.array([r[2] for r in rows]),
-        "labels": labels,
+        **label_states(system, xs),
         "stats": stats,
     }
 
@@ -325,7 +333,6 @@ def generate_dataset(
                 bar.update()
     bar.close()
     results.sort(key=lambda r: r["index"])
-    labels = np.concatenate([r["labels"] for r in results])
     stats: dict[str, Any] = {
         p: {k: sum(r["stats"][p][k] for r in results) for k in STAT_KEYS}
         for p in ("handshake", "analytic")
@@ -333,14 +340,7 @@ def generate_dataset(
     stats["config"] = asdict(config)
     system_bounds = CoupledSystem(scene).model
     return Dataset(
-        x=np.concatenate([r["x"] for r in results]),
-        valid=labels[:, 0].astype(bool),
-        source=np.concatenate([r["source"] for r in results]),
-        projector=np.concatenate([r["projector"] for r in results]),
-        residual_pos_m=labels[:, 1],
-        residual_rot_rad=labels[:, 2],
-        min_distance_m=labels[:, 3],
-        rom_margin_rad=labels[:, 4],
+        **{k: np.concatenate([r[k] for r in results]) for k in ARRAYS},
         scene=scene.name,
         seed=seed,
         x_lower=system_bounds.x_lower.copy(),

@@ -1,39 +1,29 @@
-"""Classifier metrics: AUROC, thresholded rates, per-source breakdown, threshold selection."""
+"""Classifier metrics (AUROC, thresholded rates, per-source breakdown, threshold selection) and
+the checker's metrics on labelled samples."""
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
+from sklearn import metrics as sk
+
+from learn.dataset import Dataset
+from learn.model import RESIDUAL_TARGETS, CheckerNet
 
 
 def auroc(scores: np.ndarray, labels: np.ndarray) -> float:
-    """Area under the ROC curve (Mann-Whitney U with average ranks for ties)."""
+    """Area under the ROC curve (a tie between classes counts one half); NaN with one class."""
     labels = np.asarray(labels, dtype=bool)
-    n_pos, n_neg = int(labels.sum()), int((~labels).sum())
-    if n_pos == 0 or n_neg == 0:
+    if labels.all() or not labels.any():
         return float("nan")
-    order = np.argsort(scores, kind="mergesort")
-    ranks = np.empty(len(scores))
-    sorted_scores = np.asarray(scores)[order]
-    i = 0
-    while i < len(sorted_scores):  # average ranks over ties
-        j = i
-        while j + 1 < len(sorted_scores) and sorted_scores[j + 1] == sorted_scores[i]:
-            j += 1
-        ranks[order[i : j + 1]] = 0.5 * (i + j) + 1.0
-        i = j + 1
-    return float((ranks[labels].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
+    return float(sk.roc_auc_score(labels, scores))
 
 
 def roc_curve(scores: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """False- and true-positive rates over every threshold (descending scores)."""
-    labels = np.asarray(labels, dtype=bool)
-    order = np.argsort(-np.asarray(scores), kind="mergesort")
-    tp = np.cumsum(labels[order])
-    fp = np.cumsum(~labels[order])
-    tpr = np.concatenate([[0.0], tp / max(labels.sum(), 1)])
-    fpr = np.concatenate([[0.0], fp / max((~labels).sum(), 1)])
+    """False- and true-positive rates at every distinct score, from (0, 0) to (1, 1)."""
+    fpr, tpr, _ = sk.roc_curve(np.asarray(labels, dtype=bool), scores, drop_intermediate=False)
     return fpr, tpr
 
 
@@ -105,4 +95,35 @@ def per_source(
         if (~labels[mask]).any():
             row["fpr"] = r.fpr
         out[str(s)] = row
+    return out
+
+
+def evaluate(
+    net: CheckerNet, data: Dataset, idx: np.ndarray, thresholds: dict[str, float]
+) -> dict[str, Any]:
+    """Metrics on samples ``idx``: AUROC, rates at both thresholds, per-source table, residual
+    correlations (the predictor's, and the validity probability's with the true residuals)."""
+    probs, res = net.predict(data.x[idx])
+    labels = data.valid[idx]
+    targets = data.residual_targets()[idx]
+    near = data.source[idx] != "uniform"
+    out: dict[str, Any] = {
+        "samples": len(idx),
+        "auroc": auroc(probs, labels),
+        "residual_predictor_correlation": {
+            name: float(np.corrcoef(res[:, j], targets[:, j])[0, 1])
+            for j, name in enumerate(RESIDUAL_TARGETS)
+        },
+        "probability_vs_residual_pos_correlation": float(
+            np.corrcoef(probs[near], data.residual_pos_m[idx][near])[0, 1]
+        ),
+        "probability_vs_residual_rot_correlation": float(
+            np.corrcoef(probs[near], data.residual_rot_rad[idx][near])[0, 1]
+        ),
+    }
+    for name, t in thresholds.items():
+        out[name] = {
+            **rates(probs, labels, t).as_dict(),
+            "per_source": per_source(probs, labels, data.source[idx], t),
+        }
     return out

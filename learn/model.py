@@ -2,14 +2,22 @@
 
 from __future__ import annotations
 
+import itertools
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 from torch import nn
 
-from learn.distance_features import DistanceFeatures, distance_feature_count, distance_features
-from learn.torch_kinematics import CONTACT_FEATURES, TorchKinematics, contact_features
+from learn.features import (
+    CONTACT_FEATURES,
+    contact_features,
+    distance_feature_count,
+    distance_features,
+)
+from toolkit.geometry.torch_distances import TorchDistances
+from toolkit.geometry.torch_kinematics import TorchKinematics
 
 RESIDUAL_TARGETS: tuple[str, ...] = (
     "log10_residual_pos_m",
@@ -31,9 +39,9 @@ class NetConfig:
         dropout: Dropout after each hidden layer (the paper: 0.05).
         features: ``joints``: the 10 normalised joint angles (the paper); ``contact``: those plus
             forward-kinematics features of the scene (joint origins, grasp-frame errors; see
-            `learn.torch_kinematics.contact_features`); ``distance``: those plus the signed
-            distances of every collision pair at three scales (see
-            `learn.distance_features`). ``contact`` and ``distance`` are single-scene checkers.
+            `learn.features.contact_features`); ``distance``: those plus the signed distances of
+            every collision pair at three scales (see `learn.features.distance_features`).
+            ``contact`` and ``distance`` are single-scene checkers.
     """
 
     hidden: tuple[int, ...] = (128, 128, 64)
@@ -41,19 +49,40 @@ class NetConfig:
     features: str = "joints"
 
     def __post_init__(self) -> None:
+        if not 0 <= self.dropout < 1:
+            raise ValueError(f"dropout must lie in [0, 1), got {self.dropout}")
         if self.features not in FEATURES:
             raise ValueError(f"features must be one of {FEATURES}, got {self.features!r}")
 
 
-def mlp(n_in: int, n_out: int, config: NetConfig) -> nn.Sequential:
-    """ReLU MLP with dropout after every hidden layer."""
+class Dropout(nn.Dropout):
+    """`nn.Dropout` drawing its masks from ``generator`` (the default generator if ``None``)."""
+
+    def __init__(self, p: float, generator: torch.Generator | None = None) -> None:
+        super().__init__(p)
+        self.generator = generator
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # the arithmetic of F.dropout on CPU
+        if not self.training or self.p == 0:
+            return x
+        keep = torch.empty_like(x).bernoulli_(1 - self.p, generator=self.generator)
+        return x * keep.div_(1 - self.p)
+
+
+def mlp(
+    n_in: int, n_out: int, config: NetConfig, generator: torch.Generator | None
+) -> nn.Sequential:
+    """ReLU MLP with dropout after every hidden layer; its initialisation (`nn.Linear`'s
+    default) and dropout masks are drawn from ``generator``."""
+    widths = (n_in, *config.hidden, n_out)
     layers: list[nn.Module] = []
-    width = n_in
-    for h in config.hidden:
-        layers += [nn.Linear(width, h), nn.ReLU(), nn.Dropout(config.dropout)]
-        width = h
-    layers.append(nn.Linear(width, n_out))
-    return nn.Sequential(*layers)
+    for w_in, w_out in itertools.pairwise(widths):
+        layer = nn.utils.skip_init(nn.Linear, w_in, w_out)
+        nn.init.kaiming_uniform_(layer.weight, a=math.sqrt(5), generator=generator)
+        bound = 1 / math.sqrt(w_in)
+        nn.init.uniform_(layer.bias, -bound, bound, generator=generator)
+        layers += [layer, nn.ReLU(), Dropout(config.dropout, generator)]
+    return nn.Sequential(*layers[:-2])
 
 
 class Normalizer(nn.Module):
@@ -84,7 +113,8 @@ class CheckerNet(nn.Module):
         x_upper: np.ndarray,
         config: NetConfig,
         kinematics: TorchKinematics | None = None,
-        distances: DistanceFeatures | None = None,
+        distances: TorchDistances | None = None,
+        generator: torch.Generator | None = None,
     ) -> None:
         super().__init__()
         if (config.features != "joints") != (kinematics is not None):
@@ -97,8 +127,8 @@ class CheckerNet(nn.Module):
         self.distances = distances
         n_in = 10 + (CONTACT_FEATURES if kinematics is not None else 0)
         n_in += distance_feature_count(distances.pairs) if distances is not None else 0
-        self.classifier = mlp(n_in, 1, config)
-        self.regressor = mlp(n_in, len(RESIDUAL_TARGETS), config)
+        self.classifier = mlp(n_in, 1, config, generator)
+        self.regressor = mlp(n_in, len(RESIDUAL_TARGETS), config, generator)
         self.register_buffer("target_mean", torch.zeros(len(RESIDUAL_TARGETS)))
         self.register_buffer("target_std", torch.ones(len(RESIDUAL_TARGETS)))
 
@@ -128,5 +158,18 @@ class CheckerNet(nn.Module):
         return standard * self.target_std + self.target_mean
 
     def residuals(self, x: torch.Tensor) -> torch.Tensor:
-        """Predicted residuals in their units (see `RESIDUAL_TARGETS`)."""
+        """Predicted residuals in their units (see `RESIDUAL_TARGETS`), differentiable."""
         return self.unstandardise(self.regressor(self.inputs(x)))
+
+    def predict(self, x: np.ndarray, batch: int = 8192) -> tuple[np.ndarray, np.ndarray]:
+        """Validity probabilities (N,) and residuals (N, 4) of states ``x`` (N, 10) [rad], in
+        evaluation mode and batches of ``batch`` states."""
+        if self.training:  # eval() walks every module: skip it on the per-state path
+            self.eval()
+        probs, res = [], []
+        with torch.no_grad():
+            for i in range(0, len(x), batch):
+                logit, standard = self(torch.as_tensor(x[i : i + batch], dtype=torch.float64))
+                probs.append(torch.sigmoid(logit).numpy())
+                res.append(self.unstandardise(standard).numpy())
+        return np.concatenate(probs).astype(float), np.concatenate(res).astype(float)

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm import tqdm
 
-from learn.dataset import Dataset, rom_margin
+from learn.dataset import Dataset, label_states
 from planners import plan, sample_goal
 from toolkit import CoupledSystem
 
@@ -64,24 +64,12 @@ def harvest(
                 p = projector.project(seed)
                 if p.success:
                     rows.append((p.x, "on_policy_seed"))
-    xs = np.array([x for x, _ in rows])
-    labels = []
-    for x in xs:
-        err = system.constraint.error(x)
-        dmin, _ = system.model.min_distance(x)
-        labels.append(
-            (system.validity.is_valid(x).valid, err.pos_m, err.rot_rad, dmin, rom_margin(system, x))
-        )
-    lab = np.array(labels)
+    xs = np.array([x for x, _ in rows]).reshape(-1, 10)
     return Dataset(
         x=xs,
-        valid=lab[:, 0].astype(bool),
+        **label_states(system, xs),
         source=np.array([s for _, s in rows]),
         projector=np.array(["analytic"] * len(rows)),
-        residual_pos_m=lab[:, 1],
-        residual_rot_rad=lab[:, 2],
-        min_distance_m=lab[:, 3],
-        rom_margin_rad=lab[:, 4],
         scene=system.scene.name,
         seed=int(goal_seed),
         x_lower=system.model.x_lower.copy(),

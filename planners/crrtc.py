@@ -4,7 +4,7 @@ Two trees grow from the start and the goal as in RRT-Connect. Every inserted edg
 waypoints on the contact manifold, each certified valid, no joint moving more than
 ``waypoint_step_rad`` between two; extension stops at the last valid waypoint.
 
-Steering (``steer``):
+Steering (``steer``, the planner's space in `planners.plan`):
 - ``chart``: interpolate the arm's angles ``q_H`` (the manifold's natural chart) and solve the robot
   in closed form on the branch nearest the previous waypoint; where the robot would move more than a
   waypoint step, the ``q_H`` step is bisected; a branch jump that bisection cannot resolve stops the
@@ -21,11 +21,12 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
-from typing import Protocol
+from dataclasses import dataclass
 
 import numpy as np
 
+from planners.checker_mode import CHECKER_MODES, StateChecker, checker_mode
+from planners.result import SearchResult
 from toolkit import CoupledSystem, UnknownNameError
 from toolkit.projectors import AnalyticProjector, Projector
 from toolkit.validity import MemoizedValidity, ValidityChecker
@@ -33,17 +34,6 @@ from toolkit.validity import MemoizedValidity, ValidityChecker
 TWO_PI = 2.0 * np.pi
 STEER_NAMES: tuple[str, ...] = ("chart", "joint")
 SAMPLER_NAMES: tuple[str, ...] = ("human", "robot")
-CHECKER_MODES: tuple[str, ...] = ("bias", "filter", "learned", "off")
-
-
-class StateChecker(Protocol):
-    """A learned validity model as the planner sees it (implemented in ``learn``)."""
-
-    threshold: float
-
-    def probability(self, x: np.ndarray) -> np.ndarray:
-        """Predicted probability (N,) that each state of ``x`` (N, 10) is valid."""
-        ...
 
 
 @dataclass(frozen=True)
@@ -51,7 +41,6 @@ class CRRTConnectOptions:
     """Settings of `CRRTConnect`.
 
     Attributes:
-        steer: ``chart`` or ``joint`` (see the module docstring).
         sampler: ``human`` or ``robot``.
         waypoint_step_rad: Largest joint change between consecutive waypoints [rad].
         extend_step_rad: Largest distance (max over joints) of one EXTEND toward a sample [rad].
@@ -59,17 +48,11 @@ class CRRTConnectOptions:
         try_direct: First try to connect start and goal directly.
         root_bias: Probability of sampling near a root of the other tree instead of uniformly.
         root_bias_sigma_rad: Standard deviation of that sample around the root [rad].
-        checker_mode: How a learned checker takes part (`CHECKER_MODES`): ``off``; ``filter``
-            (each sample is projected and analytically validated as always, and the checker may
-            only reject it); ``learned`` (the checker replaces the analytical validity test while
-            searching: samples are projected, then accepted by the checker, and edges are
-            checked by the checker in one batch; the analytical check still certifies the
-            returned path); ``bias`` (project ``bias_candidates`` samples and extend toward the
-            one the checker rates most likely valid, rejecting none).
+        checker_mode: How a learned checker takes part: ``off``, ``filter``, ``learned`` or
+            ``bias`` (see `planners.checker_mode`).
         bias_candidates: Candidates per extension in ``bias`` mode.
     """
 
-    steer: str = "chart"
     sampler: str = "human"
     waypoint_step_rad: float = 0.049
     extend_step_rad: float = 0.6
@@ -81,28 +64,12 @@ class CRRTConnectOptions:
     bias_candidates: int = 5
 
     def __post_init__(self) -> None:
-        if self.steer not in STEER_NAMES:
-            raise UnknownNameError("steering", self.steer, STEER_NAMES)
         if self.checker_mode not in CHECKER_MODES:
             raise UnknownNameError("checker mode", self.checker_mode, CHECKER_MODES)
         if self.sampler not in SAMPLER_NAMES:
             raise UnknownNameError("sampler", self.sampler, SAMPLER_NAMES)
         if not 0.0 < self.waypoint_step_rad <= 0.5 or self.extend_step_rad <= 0.0:
             raise ValueError("step sizes must be positive (waypoint step at most 0.5 rad)")
-
-
-@dataclass(frozen=True)
-class SearchResult:
-    """What a search returns before densification and certification."""
-
-    success: bool
-    path: np.ndarray
-    reason: str
-    tree_sizes: tuple[int, ...]
-    projection_calls: int
-    projection_successes: int
-    iterations: int
-    stats: dict[str, float] = field(default_factory=dict)
 
 
 class _Tree:
@@ -151,33 +118,49 @@ class _Tree:
 
 
 class CRRTConnect:
-    """Bidirectional RRT on the contact manifold with projection steering."""
+    """Bidirectional RRT on the contact manifold with projection steering.
+
+    Args:
+        system: The scene's coupled system.
+        projector: The projector of ``joint`` steering and of the ``robot`` sampler.
+        options: Settings.
+        steer: ``chart`` or ``joint`` (`STEER_NAMES`, see the module docstring).
+        validity: The query's validity checker (a `MemoizedValidity` lets certification reuse it).
+        checker: The learned checker of ``options.checker_mode``.
+        allow_wrap: Whether a path may end at a goal whose robot angles differ by whole turns.
+    """
 
     def __init__(
         self,
         system: CoupledSystem,
         projector: Projector,
         options: CRRTConnectOptions | None = None,
+        *,
+        steer: str = "chart",
         validity: ValidityChecker | MemoizedValidity | None = None,
         checker: StateChecker | None = None,
+        allow_wrap: bool = True,
     ) -> None:
+        if steer not in STEER_NAMES:
+            raise UnknownNameError("steering", steer, STEER_NAMES)
         self.system = system
-        self.checker = checker
+        self.steer = steer
         self.validity = system.validity if validity is None else validity
         self.options = options if options is not None else CRRTConnectOptions()
+        self.mode = checker_mode(
+            self.options.checker_mode, checker, bias_candidates=self.options.bias_candidates
+        )
         self.projector = projector
+        self.allow_wrap = allow_wrap
         self._analytic = AnalyticProjector(system.model, system.constraint, system.ik)
         self._lower = system.model.x_lower
         self._upper = system.model.x_upper
         self.projection_calls = 0
         self.projection_successes = 0
-        self.allow_wrap = True
-        if self.options.checker_mode != "off" and checker is None:
-            raise ValueError(f"checker mode {self.options.checker_mode!r} needs a checker")
-        self.checker_stats: dict[str, float] = {}
 
     # -- waypoint generation ------------------------------------------------------------------
-    def _valid(self, x: np.ndarray) -> bool:
+    def valid(self, x: np.ndarray) -> bool:
+        """The analytical validity test."""
         return self.validity.is_valid(x).valid
 
     def _project(self, x: np.ndarray, projector: Projector | None = None) -> np.ndarray | None:
@@ -199,7 +182,7 @@ class CRRTConnect:
         shorter, and the next step is sized from the last one's robot-to-arm motion ratio.
         """
         h = self.options.waypoint_step_rad
-        learned = self.options.checker_mode == "learned"
+        learned = self.mode.judges_edges
         d = target[6:] - start[6:]
         dist = float(np.abs(d).max())
         if dist == 0.0:
@@ -226,72 +209,20 @@ class CRRTConnect:
                 dt = max(dt_min, dt * 0.8 * h / move)
                 continue
             x = np.concatenate([q_R, q_H])
-            if not learned and not self._valid(x):
+            if not learned and not self.valid(x):
                 break
             out.append(x)
             cur = x
             t = t_try
             dt = min(dt_max, 2.0 * dt, dt * 0.9 * h / max(move, 1e-12))
-        if learned and out:  # the checker judges the whole edge in one batch
-            ok = self._accepts(np.array(out))
-            out = out[: int(np.argmin(ok)) if not ok.all() else len(out)]
-        return out
+        return self.mode.edge(out)
 
-    def _accepts(self, x: np.ndarray) -> np.ndarray:
-        assert self.checker is not None
-        self._count("checker_states", len(x))
-        return self.checker.probability(x) >= self.checker.threshold
-
-    def _count(self, key: str, n: float = 1) -> None:
-        self.checker_stats[key] = self.checker_stats.get(key, 0) + n
-
-    def _checked_target(
-        self, target: np.ndarray, near: np.ndarray, rng: np.random.Generator
-    ) -> np.ndarray | None:
-        """The sample after the checker mode's treatment, or None when it is rejected."""
-        mode = self.options.checker_mode
-        if mode == "off":
-            return target
-        if mode == "bias":
-            extra = self.options.bias_candidates - 1
-            cands = [target] + [self._sample(rng, near) for _ in range(extra)]
-            projected = [
-                p
-                for c in cands
-                if c is not None and (p := self._project_sample(c, near)) is not None
-            ]
-            if not projected:
-                return None
-            probs = self.checker.probability(np.array(projected))  # type: ignore[union-attr]
-            self._count("checker_states", len(projected))
-            return projected[int(np.argmax(probs))]
-        projected = self._project_sample(target, near)
-        if projected is None:
-            return None  # projection stays mandatory: the checker never sees what it rejected
-        if mode == "filter":
-            if not self._valid(projected):
-                self._count("analytic_rejected")
-                return None
-            self._count("offered")
-            if not self._accepts(projected[None])[0]:
-                self._count("checker_rejected")
-                return None
-            self._count("checker_accepted")
-            return projected
-        self._count("offered")  # learned: the checker replaces the analytical test
-        if not self._accepts(projected[None])[0]:
-            self._count("checker_rejected")
-            return None
-        self._count("checker_accepted")
-        return projected
-
-    def _project_sample(self, target: np.ndarray, near: np.ndarray) -> np.ndarray | None:
+    def project_sample(self, target: np.ndarray, near: np.ndarray) -> np.ndarray | None:
         """Project a sample onto the manifold, the robot on the branch nearest ``near``."""
         seed = target.copy()
-        if self.options.steer == "chart":
-            seed[:6] = near[:6]
-        if self.options.steer == "joint":
+        if self.steer == "joint":
             return self._project(seed)
+        seed[:6] = near[:6]
         return self._project(seed, self._analytic)
 
     def _steer_joint(
@@ -311,7 +242,7 @@ class CRRTConnect:
         travelled = 0.0
         while travelled < max_dist:
             if np.abs(target - cur).max() <= h:
-                if np.abs(target - cur).max() > 0.0 and self._valid(target):
+                if np.abs(target - cur).max() > 0.0 and self.valid(target):
                     out.append(target.copy())
                 break
             gap = target[:6] - cur[:6]
@@ -326,7 +257,7 @@ class CRRTConnect:
                     break
                 frac = max(frac_min, 0.5 * frac)
                 continue
-            if np.linalg.norm(target - x) >= np.linalg.norm(target - cur) - 1e-9 or not self._valid(
+            if np.linalg.norm(target - x) >= np.linalg.norm(target - cur) - 1e-9 or not self.valid(
                 x
             ):
                 break  # no progress toward the target, or an invalid waypoint
@@ -337,16 +268,17 @@ class CRRTConnect:
         return out
 
     def _steer(self, start: np.ndarray, target: np.ndarray, max_dist: float) -> list[np.ndarray]:
-        if self.options.steer == "chart":
+        if self.steer == "chart":
             return self._steer_chart(start, target, max_dist)
         return self._steer_joint(start, target, max_dist)
 
     # -- sampling -----------------------------------------------------------------------------
-    def _sample(self, rng: np.random.Generator, rest: np.ndarray) -> np.ndarray | None:
+    def sample(self, rng: np.random.Generator, rest: np.ndarray) -> np.ndarray | None:
+        """A uniform sample of the arm (``human`` sampler) or the robot (``robot``, projected)."""
         if self.options.sampler == "human":
             x = rest.copy()
             x[6:] = rng.uniform(self._lower[6:], self._upper[6:])
-            if self.options.steer == "joint":
+            if self.steer == "joint":
                 return self._project(x)
             return x
         x = rest.copy()
@@ -385,8 +317,8 @@ class CRRTConnect:
         """
         t_end = time.perf_counter() + time_limit_s
         self.projection_calls = self.projection_successes = 0
-        self.checker_stats = {}
-        key = slice(6, 10) if self.options.steer == "chart" else slice(0, 6)
+        self.mode.stats = {}
+        key = slice(6, 10) if self.steer == "chart" else slice(0, 6)
         trees = (_Tree([start], key), _Tree(list(goals), key))
         it = 0
         if self.options.try_direct:
@@ -402,12 +334,12 @@ class CRRTConnect:
                 root[6:] += rng.normal(0.0, self.options.root_bias_sigma_rad, 4)
                 target = np.clip(root, self._lower, self._upper)
             else:
-                target = self._sample(rng, start)
+                target = self.sample(rng, start)
             if target is None:
                 a, b = b, a
                 continue
             ia = a.nearest(target[key])
-            target = self._checked_target(target, a.nodes[ia], rng)
+            target = self.mode.target(target, a.nodes[ia], self, rng)
             if target is None:
                 a, b = b, a
                 continue
@@ -466,5 +398,5 @@ class CRRTConnect:
             self.projection_calls,
             self.projection_successes,
             it,
-            dict(self.checker_stats),
+            dict(self.mode.stats),
         )

@@ -6,32 +6,32 @@ projectors. `solve_ompl` wraps it in one of OMPL's constrained state spaces and 
 geometric planners on it, stopping at the first exact solution (the path-length objective's cost
 threshold is infinite, so the asymptotically optimal planners do not use up the time limit).
 
-Spaces, and which projector suits which (measured with 5 goals per scene, seeds 1000-1004):
+Spaces, and which projector suits which:
 
 - ``atlas`` (`ob.AtlasStateSpace`): charts anchored at the start and at every goal. Sampling,
   steering and interpolation use the charts' own Newton iteration on ``function`` and
-  ``jacobian``; OMPL never calls ``project``, so the projector does not matter (analytic and dls
-  give the same search). RRTConnect: 10/10, 10-45 ms.
+  ``jacobian``; OMPL never calls ``project``, so the projector does not matter.
 - ``tangent_bundle`` (`ob.TangentBundleStateSpace`): the same charts; steering walks on the
   tangent planes and projects lazily, again with the charts' Newton iteration, never
   ``project``. Its walk checks states up to ``epsilon`` off the manifold, so OMPL's validity test
-  here leaves out the contact residual (limits and collisions only). RRTConnect: 10/10, 10-50 ms.
+  here leaves out the contact residual (limits and collisions only).
 - ``projected`` (`ob.ProjectedStateSpace`): every sample and every ``delta`` step of steering is
   projected with our ``project``. An extension succeeds only when the whole walk toward the
   target does (OMPL's ``interpolate`` returns the start state otherwise); toward a uniform sample,
-  several radians away in the robot's joints, the walk stalls in a local minimum of the distance
-  every time, so RRTConnect never grows its trees (0/10 in 5 s with either projector). Planners
-  that also steer toward the goal work: RRT (goal bias), PRM, KPIECE1, BITstar. ``dls``, a proper
-  Newton-style projection, is the robust choice here (RRT 10/10 in 0.2-0.5 s, PRM 10/10). The
-  ``analytic`` projector keeps the arm's angles and re-solves the robot on the branch nearest the
-  seed: exact, and faster (RRT about 25 ms), but not orthogonal, so a step may jump the robot by
-  more than ``lambda * delta`` and end the walk (RRT 8/10, PRM 9/10).
+  several radians away in the robot's joints, the walk stalls in a local minimum of the distance,
+  so RRTConnect does not grow its trees; planners that also steer toward the goal work (RRT with
+  its goal bias, PRM, KPIECE1, BITstar). ``dls``, a proper Newton-style projection, is the robust
+  choice here. The ``analytic`` projector keeps the arm's angles and re-solves the robot on the
+  branch nearest the seed: exact and faster, but not orthogonal, so a step may jump the robot by
+  more than ``lambda * delta`` and end the walk.
 
 Goals: every state of ``goals`` goes into one `ob.GoalStates`; planners sample among them (the
 bidirectional ones root their goal tree at each as they sample it) and the path ends at whichever
-is reached. Planners and their caveats: see `OMPL_PLANNERS`. OMPL's interpolated paths may hold
-states that were never checked (KPIECE1 on ``projected`` gave one colliding waypoint in 20
-queries); the caller certifies every waypoint.
+is reached. OMPL's interpolated paths may hold states that were never checked; the caller
+certifies every waypoint.
+
+A learned checker takes part in OMPL's state validity test (`OMPLOptions.checker_mode`, the
+``filter`` and ``learned`` modes of `planners.checker_mode`).
 
 Every callback catches its exceptions (an exception escaping a callback aborts the process under
 the threaded planners). All OMPL objects live in `_solve`'s scope and the callbacks capture no
@@ -43,13 +43,15 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 import ompl.base as ob
 import ompl.geometric as og
 import ompl.util as ou
 
-from planners.crrtc import SearchResult
+from planners.checker_mode import CheckerMode, StateChecker, checker_mode
+from planners.result import SearchResult
 from toolkit import CoupledSystem, UnknownNameError
 from toolkit.projectors import Projector
 
@@ -69,13 +71,11 @@ OMPL_PLANNERS: tuple[str, ...] = (
 )
 # Bound in ompl.geometric but left out: AORRTC returns "Invalid goal" at once on every constrained
 # space (its informed sampler treats the space as a plain real vector space); LBKPIECE1 runs but
-# never found a path here (0 of 4 supine queries in 5 s, one in 20 s, atlas and tangent bundle).
-# Not bound in OMPL 2.0.1's Python package: LazyPRM, EST, SBL, BiTRRT.
-# Measured on atlas and tangent bundle (10 queries each, 5 s): RRTConnect, RRT, the RRTstar
-# family, BITstar, PRM, PRMstar and KPIECE1 solve nearly all in 0.02-0.2 s; BKPIECE1 in 0.2-5 s;
-# FMT and BFMT sample 1000 states before searching (3-5 s) and often hit a 5 s limit.
+# rarely finds a path here. Not bound in OMPL 2.0.1's Python package: LazyPRM, EST, SBL, BiTRRT.
+# FMT and BFMT sample 1000 states before searching, which takes seconds here.
 _NO_PLANNER_DATA = frozenset({"BITstar"})  # its getPlannerData leaves a C++ reference cycle
 OMPL_SPACES: tuple[str, ...] = ("atlas", "projected", "tangent_bundle")
+OMPL_CHECKER_MODES: tuple[str, ...] = ("filter", "learned", "off")
 
 AMBIENT_DIM = 10
 CO_DIM = 6
@@ -86,6 +86,23 @@ ATLAS_EPSILON = 0.05
 ATLAS_RHO = 0.25
 ATLAS_ALPHA = math.pi / 8.0
 ATLAS_EXPLORATION = 0.75
+
+
+@dataclass(frozen=True)
+class OMPLOptions:
+    """Settings of the OMPL planners.
+
+    Attributes:
+        checker_mode: How a learned checker takes part in OMPL's state validity test
+            (`OMPL_CHECKER_MODES`; see `planners.checker_mode`): ``off``, ``filter`` or
+            ``learned``.
+    """
+
+    checker_mode: str = "off"
+
+    def __post_init__(self) -> None:
+        if self.checker_mode not in OMPL_CHECKER_MODES:
+            raise UnknownNameError("checker mode for OMPL", self.checker_mode, OMPL_CHECKER_MODES)
 
 
 class ContactOMPLConstraint(ob.Constraint):
@@ -155,8 +172,11 @@ def _make_planner(name: str, si: ob.SpaceInformation) -> ob.Planner:
     return getattr(og, name)(si)
 
 
-def _validity_checker(system: CoupledSystem, contact: bool) -> Callable[[ob.State], bool]:
-    """OMPL's state validity test: `ValidityChecker.is_valid`, or without the contact test.
+def _validity_checker(
+    system: CoupledSystem, contact: bool, mode: CheckerMode
+) -> Callable[[ob.State], bool]:
+    """OMPL's state validity test: `ValidityChecker.is_valid`, or without the contact test,
+    as the checker mode admits it.
 
     The tangent bundle checks states on its tangent planes, up to ``epsilon`` off the manifold,
     so there the contact residual is left to OMPL's own projection (``contact=False``).
@@ -164,12 +184,14 @@ def _validity_checker(system: CoupledSystem, contact: bool) -> Callable[[ob.Stat
     validity = system.validity
     model = system.model
 
+    def analytic(x: np.ndarray) -> bool:
+        if contact:
+            return bool(validity.is_valid(x).valid)
+        return validity.within_limits(x) is None and model.first_collision(x) is None
+
     def is_valid(state: ob.State) -> bool:
         try:
-            x = np.array([state[i] for i in range(AMBIENT_DIM)])
-            if contact:
-                return bool(validity.is_valid(x).valid)
-            return validity.within_limits(x) is None and model.first_collision(x) is None
+            return mode.admits(_state_array(state), analytic)
         except Exception:
             return False
 
@@ -190,6 +212,8 @@ def solve_ompl(
     projector: Projector,
     rng: np.random.Generator,
     time_limit_s: float,
+    options: OMPLOptions | None = None,
+    checker: StateChecker | None = None,
 ) -> SearchResult:
     """Search with OMPL's ``planner`` on its constrained ``space``.
 
@@ -203,13 +227,18 @@ def solve_ompl(
         projector: Behind the constraint's ``project`` (only the ``projected`` space calls it).
         rng: Seeds OMPL's global random generator (one draw).
         time_limit_s: OMPL's solve time limit [s].
+        options: Settings (default `OMPLOptions()`).
+        checker: The learned checker of ``options.checker_mode``.
 
     Returns:
         The interpolated OMPL path as an (n, 10) array; ``success`` only for an exact solution.
-        ``tree_sizes`` is the planner data's vertex count; ``iterations`` is 0 (not reported).
+        ``tree_sizes`` is the planner data's vertex count; ``iterations`` is 0 (not reported);
+        ``stats`` holds the checker mode's counts.
 
     Raises:
-        UnknownNameError: unknown planner or space.
+        UnknownNameError: unknown planner, space or checker mode.
+        ArgumentError: a checker mode other than ``off`` without a checker, or a checker with
+            ``off``.
     """
     if planner not in OMPL_PLANNERS:
         raise UnknownNameError("OMPL planner", planner, OMPL_PLANNERS)
@@ -217,6 +246,7 @@ def solve_ompl(
         raise UnknownNameError(f"space for {planner}", space, OMPL_SPACES)
     if not goals:
         raise ValueError("at least one goal is needed")
+    mode = checker_mode((options or OMPLOptions()).checker_mode, checker, OMPL_CHECKER_MODES)
     previous_level = ou.getLogLevel()
     ou.setLogLevel(ou.LOG_NONE)  # setSeed complains once RNGs exist, yet re-seeds their seeder
     try:
@@ -232,6 +262,7 @@ def solve_ompl(
             space,
             projector,
             time_limit_s,
+            mode,
         )
     finally:
         ou.setLogLevel(previous_level)
@@ -245,6 +276,7 @@ def _solve(
     space: str,
     projector: Projector,
     time_limit_s: float,
+    mode: CheckerMode,
 ) -> SearchResult:
     m = system.model
     ambient = ob.RealVectorStateSpace(AMBIENT_DIM)
@@ -273,7 +305,7 @@ def _solve(
         css.setExploration(ATLAS_EXPLORATION)
 
     ss = og.SimpleSetup(si)
-    ss.setStateValidityChecker(_validity_checker(system, contact=space != "tangent_bundle"))
+    ss.setStateValidityChecker(_validity_checker(system, space != "tangent_bundle", mode))
 
     s0 = css.allocState()
     s0.copy(start.tolist())
@@ -320,6 +352,7 @@ def _solve(
         constraint.projection_calls,
         constraint.projection_successes,
         0,
+        dict(mode.stats),
     )
     ss.clear()
     css.clear()

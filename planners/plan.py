@@ -3,27 +3,17 @@
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 
 import numpy as np
 
-from planners.crrtc import CRRTConnect, CRRTConnectOptions, SearchResult, StateChecker
-from planners.mppi import MPPIOptions
-from planners.result import PlanResult, certify_path, densify_path
-from toolkit import CoupledSystem, ProjectionError, StateError, UnknownNameError
+from planners.checker_mode import StateChecker
+from planners.registry import PlannerOptions, SearchQuery, planner_spec
+from planners.result import PlanResult, SearchResult, certify_path, densify_path
+from toolkit import ArgumentError, CoupledSystem, ProjectionError, StateError, UnknownNameError
 from toolkit.robot_ik import branch_flags
 from toolkit.validity import MemoizedValidity
 
-OWN_PLANNERS: tuple[str, ...] = ("crrtc", "mppi")
-OWN_SPACES: tuple[str, ...] = ("chart", "joint")
 GOAL_MODES: tuple[str, ...] = ("arm", "state")
-
-
-def planner_names() -> tuple[str, ...]:
-    """Every planner `plan` accepts: ours, then the bound OMPL geometric planners."""
-    from planners.ompl_adapter import OMPL_PLANNERS
-
-    return OWN_PLANNERS + OMPL_PLANNERS
 
 
 def prepare_state(system: CoupledSystem, x: object, name: str, projector_name: str) -> np.ndarray:
@@ -89,38 +79,49 @@ def plan(
     planner: str = "crrtc",
     space: str | None = None,
     projector: str = "analytic",
-    time_limit_s: float = 10.0,
+    time_limit_s: float | None = None,
     seed: int = 0,
     goal_mode: str = "arm",
-    options: CRRTConnectOptions | MPPIOptions | None = None,
+    options: PlannerOptions | None = None,
     checker: StateChecker | None = None,
 ) -> PlanResult:
     """Plan from ``start`` to ``goal`` and certify every waypoint of the returned path.
 
+    What each planner accepts is in `planners.registry`; an argument that does not apply to the
+    chosen planner raises, it is never ignored.
+
     Args:
         system: The scene's coupled system.
         start, goal: States (10,) [rad]; off-manifold ones are projected first.
-        planner: ``crrtc`` (ours) or an OMPL geometric planner name (``RRTConnect``, ...).
-        space: For ``crrtc``: ``chart`` (default) or ``joint`` steering; for OMPL planners:
-            ``atlas`` (default), ``projected`` or ``tangent_bundle``.
+        planner: ``crrtc`` (ours, default), ``mppi``, or an OMPL geometric planner name
+            (``RRTConnect``, ...): `planners.planner_names`.
+        space: For ``crrtc``: ``chart`` (default) or ``joint`` steering; for ``mppi``: ``joint``;
+            for OMPL planners: ``atlas`` (default), ``projected`` or ``tangent_bundle``.
         projector: ``analytic``, ``dls`` or ``handshake``: used for start/goal, the ``joint``
-            steering, the paper's sampler, and OMPL's ``project``.
-        time_limit_s: Search time limit [s].
+            steering, the paper's sampler, MPPI's executed steps and OMPL's ``project``.
+        time_limit_s: Search time limit [s] (default: the planner's, 30 for ``mppi``, else 10).
         seed: Seed of the planner's random generator (same seed, same result).
         goal_mode: ``arm`` (default): reach the goal's arm configuration ``q_H``, the robot on
             any valid branch (the goal's own first); ``state``: reach the goal state exactly.
-        options: Further `CRRTConnectOptions` for ``crrtc`` (``checker_mode`` among them).
-        checker: A learned validity model for the checker modes (``learn.LearnedChecker``).
+        options: The planner's own options: `CRRTConnectOptions`, `MPPIOptions` or
+            `OMPLOptions` (``checker_mode`` among the first and the last).
+        checker: A learned validity model for the options' checker mode
+            (``learn.LearnedChecker``); only for planners that can use one.
+
+    Raises:
+        UnknownNameError: unknown planner, space, projector, goal mode or checker mode.
+        ArgumentError: an argument that does not apply to the planner, or a bad time limit.
+        StateError, ProjectionError: an invalid start or goal.
     """
-    if planner not in OWN_PLANNERS and planner not in planner_names():
-        raise UnknownNameError("planner", planner, planner_names())
-    if not time_limit_s > 0:
-        raise ValueError(f"time limit must be positive, got {time_limit_s}")
-    system.projector(projector)  # unknown names fail here, before any work
-    x0 = prepare_state(system, start, "start", projector)
-    x1 = prepare_state(system, goal, "goal", projector)
+    spec = planner_spec(planner)
+    space, opts = spec.resolve(space, projector, options, checker)
     if goal_mode not in GOAL_MODES:
         raise UnknownNameError("goal mode", goal_mode, GOAL_MODES)
+    time_limit_s = spec.default_time_limit_s if time_limit_s is None else time_limit_s
+    if not time_limit_s > 0:
+        raise ArgumentError("time_limit_s", f"must be positive, got {time_limit_s}")
+    x0 = prepare_state(system, start, "start", projector)
+    x1 = prepare_state(system, goal, "goal", projector)
     rng = np.random.default_rng(seed)
     t0 = time.perf_counter()
     goals = goal_alternatives(system, x0, x1, goal_mode)
@@ -136,41 +137,21 @@ def plan(
                 "branch without collision or leaving its limits"
             )
         search = SearchResult(False, np.empty((0, 10)), reason, (), 0, 0, 0)
-        return finish(system, search, time.perf_counter(), planner, space or "", projector, seed)
-    if planner == "crrtc":
-        space = space or "chart"
-        if space not in OWN_SPACES:
-            raise UnknownNameError("space for crrtc", space, OWN_SPACES)
-        opts = replace(options or CRRTConnectOptions(), steer=space)
-        crrtc = CRRTConnect(
-            system, system.projector(projector), opts, validity=memo, checker=checker
-        )
-        crrtc.allow_wrap = goal_mode == "arm"
-        search = crrtc.solve(x0, goals, rng, time_limit_s)
-    elif planner == "mppi":
-        from planners.mppi import MPPIPlanner
-
-        space = space or "joint"
-        if space != "joint":
-            raise UnknownNameError("space for mppi", space, ("joint",))
-        mppi_options = options if isinstance(options, MPPIOptions) else None
-        mppi = MPPIPlanner(system, system.projector(projector), mppi_options, validity=memo)
-        search = mppi.solve(x0, goals, rng, time_limit_s)
-    else:
-        from planners.ompl_adapter import solve_ompl
-
-        space = space or "atlas"
-        search = solve_ompl(
-            system,
-            x0,
-            goals,
-            planner=planner,
-            space=space,
-            projector=system.projector(projector),
-            rng=rng,
-            time_limit_s=time_limit_s,
-        )
-    return finish(system, search, t0, planner, space, projector, seed, memo)
+        return finish(system, search, time.perf_counter(), planner, space, projector, seed)
+    query = SearchQuery(
+        system,
+        x0,
+        goals,
+        space,
+        system.projector(projector),
+        opts,
+        checker,
+        memo,
+        rng,
+        time_limit_s,
+        allow_wrap=goal_mode == "arm",
+    )
+    return finish(system, spec.search(query), t0, planner, space, projector, seed, memo)
 
 
 def finish(

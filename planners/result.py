@@ -1,4 +1,4 @@
-"""`PlanResult`, path densification and certification shared by every planner."""
+"""`SearchResult`, `PlanResult`, path densification and certification shared by every planner."""
 
 from __future__ import annotations
 
@@ -11,6 +11,20 @@ import numpy as np
 from toolkit import JOINT_NAMES, CoupledSystem
 from toolkit.projectors import Projector
 from toolkit.validity import MemoizedValidity, ValidityChecker
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    """What a search returns before densification and certification."""
+
+    success: bool
+    path: np.ndarray
+    reason: str
+    tree_sizes: tuple[int, ...]
+    projection_calls: int
+    projection_successes: int
+    iterations: int
+    stats: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -93,7 +107,6 @@ def _densify_segment(
     if depth == 0:
         return None
     mid = 0.5 * (a + b)
-    mid[:6] = a[:6] + 0.5 * (b[:6] - a[:6])
     r = projector.project(mid)
     if not r.success:
         return None

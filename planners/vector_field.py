@@ -10,7 +10,7 @@ with ``d`` the clearance [m] of the state reached by commanding ``q_R`` (the arm
 ``d_0`` the collision threshold, ``w_a`` the attractive and ``w_r`` the repulsive weight. One step
 is ``dq_R = -k dt grad(phi)``, its norm capped at the maximum speed. The attractive gradient is
 analytic; the clearance's is a central difference over the 6 robot joints, evaluated in one batch.
-Control points and clearance come from `CollisionProxy` (its capsules' end points, its smallest
+Control points and clearance come from `NumpyDistances` (its capsules' end points, its smallest
 pair distance), where the original used points on the robot's meshes and a point-cloud SDF.
 """
 
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planners.collision_proxy import CollisionProxy
+from toolkit.geometry import NumpyDistances
 
 
 @dataclass(frozen=True)
@@ -83,7 +83,7 @@ class VectorFieldFollower:
     """Tracks a trajectory of states (n, 10) with the potential field of the module docstring.
 
     Args:
-        proxy: Batched clearance and control points.
+        distances: Batched clearance and control points (`NumpyDistances`).
         dynamics: ``(x (N, 10), dq_R (N, 6)) -> x' (N, 10)``: the state reached by commanding a
             robot increment (the arm follows), used for the clearance gradient.
         options: Follower settings.
@@ -93,12 +93,12 @@ class VectorFieldFollower:
 
     def __init__(
         self,
-        proxy: CollisionProxy,
+        distances: NumpyDistances,
         dynamics: Callable[[np.ndarray, np.ndarray], np.ndarray],
         options: VectorFieldOptions | None = None,
         pairs: np.ndarray | None = None,
     ) -> None:
-        self.proxy = proxy
+        self.distances = distances
         self.pairs = pairs
         self.dynamics = dynamics
         self.options = options or VectorFieldOptions()
@@ -116,12 +116,12 @@ class VectorFieldFollower:
         self.trajectory = np.stack(
             [np.interp(s_new, s_old, states[:, k]) for k in range(states.shape[1])], axis=1
         )
-        self._trajectory_points = self.proxy.control_points(self.trajectory)
+        self._trajectory_points = self.distances.control_points(self.trajectory)
 
     def local_goal(self, x: np.ndarray, clearance_m: float) -> int:
         """Index of the furthest waypoint reachable within the clearance ball, or -1."""
         o = self.options
-        points = self.proxy.control_points(x[None])[0]
+        points = self.distances.control_points(x[None])[0]
         moved = np.linalg.norm(self._trajectory_points - points[None], axis=-1).max(axis=1)
         ok = np.flatnonzero(moved <= clearance_m - o.collision_threshold_m + o.lookahead_margin_m)
         return int(ok[-1]) if ok.size else -1
@@ -136,7 +136,7 @@ class VectorFieldFollower:
         du[1:7] = h * np.eye(6)
         du[7:] = -h * np.eye(6)
         moved = self.dynamics(np.repeat(x[None], 13, axis=0), du)
-        d = self.proxy.clearance(moved, pairs=self.pairs)
+        d = self.distances.clearance(moved, pairs=self.pairs)
         d0 = float(d[0])
         k = self.local_goal(x, d0)
         goal = x[:6] if k < 0 else self.trajectory[k, :6]

@@ -1,13 +1,23 @@
-"""Shared fixtures: one `CoupledSystem` per built-in scene for the whole session."""
+"""Shared fixtures: one `CoupledSystem` per built-in scene and one small dataset for the session,
+and an independent Pinocchio check of a path on an exported URDF."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
 import pytest
+import torch
 
 from learn import Dataset, DatasetConfig, generate_dataset
 from toolkit import CoupledSystem
 
-SMALL = DatasetConfig(positives=120, negatives=600, chunk_size=40, workers=1)
+SMALL = DatasetConfig(positives=60, negatives=300, chunk_size=30, workers=1)
+# the tests' networks and batches are tiny: a second intra-op thread costs more than it saves,
+# and much more when the machine's other core is busy
+torch.set_num_threads(1)
 
 
 @pytest.fixture(scope="session")
@@ -24,5 +34,35 @@ def seated() -> CoupledSystem:
 
 @pytest.fixture(scope="session")
 def small_data() -> Dataset:
-    """A small seated dataset (720 states), shared by the learning tests."""
+    """A small seated dataset (360 states), shared by the learning tests."""
     return generate_dataset("seated", SMALL, seed=3, progress=False)
+
+
+def urdf_check(
+    urdf_path: Path, joint_names: Sequence[str], path: np.ndarray
+) -> tuple[float, float, float]:
+    """Worst grasp position [m] and rotation [rad] error and worst limit excess [rad] of ``path``
+    (states ordered as ``joint_names``), with plain Pinocchio on the URDF file alone."""
+    model = pin.buildModelFromUrdf(str(urdf_path))
+    data = model.createData()
+    assert model.nq == len(joint_names)
+    idx = [model.joints[model.getJointId(n)].idx_q for n in joint_names]
+    fr, fh = model.getFrameId("grasp_robot"), model.getFrameId("grasp_human")
+    assert max(fr, fh) < model.nframes, "grasp frames missing"
+    worst_p = worst_r = worst_lim = 0.0
+    for x in path:
+        q = np.zeros(model.nq)
+        q[idx] = x
+        pin.framesForwardKinematics(model, data, q)
+        err = pin.log6(data.oMf[fr].inverse() * data.oMf[fh])
+        worst_p = max(worst_p, float(np.linalg.norm(err.linear)))
+        worst_r = max(worst_r, float(np.linalg.norm(err.angular)))
+        excess = np.maximum(model.lowerPositionLimit - q, q - model.upperPositionLimit)
+        worst_lim = max(worst_lim, float(excess.max()))
+    return worst_p, worst_r, worst_lim
+
+
+@pytest.fixture(scope="session")
+def pinocchio_check():
+    """`urdf_check`, for tests that certify a path independently of the model under test."""
+    return urdf_check

@@ -8,7 +8,7 @@ import pinocchio as pin
 import pytest
 
 from toolkit import CoupledSystem, UnknownNameError, casadi_functions
-from toolkit.casadi_functions import log6
+from toolkit.geometry.casadi_kinematics import log6
 
 N_STATES = 20
 KEYS = {"fk_robot", "fk_human", "residual", "residual_jacobian", "project_dls"}

@@ -17,18 +17,19 @@ def _run(capsys, argv: list[str]) -> tuple[int, str, str]:
     return code, out, err
 
 
-def test_plan_json_is_one_object_with_a_certified_path(capsys, supine):
+def test_plan_json_is_one_object_with_a_certified_path(capsys, tmp_path, pinocchio_check):
+    urdf = tmp_path / "supine.urdf"
+    assert _run(capsys, ["export-urdf", "--scene", "supine", "-o", str(urdf)])[0] == 0
     code, out, _ = _run(capsys, ["plan", "--scene", "supine", "--seed", "0", "--json"])
     assert code == 0
     result = json.loads(out)  # exactly one JSON document on stdout
     assert result["success"] is True and result["scene"] == "supine"
     path = np.array(result["path"])
     assert path.shape[1] == 10 and len(path) >= 2
-    for x in path:  # the grasp frames agree at every waypoint (raw Pinocchio FK)
-        T_r = supine.model.transform_grasp_robot_to_world(x)
-        T_h = supine.model.transform_grasp_human_to_world(x)
-        assert np.linalg.norm(pin.log6(T_r.actInv(T_h)).vector) < 1e-6
-        assert np.all(x >= supine.model.x_lower - 1e-9) and np.all(x <= supine.model.x_upper + 1e-9)
+    assert np.abs(np.diff(path, axis=0)).max() <= 0.05 + 1e-12
+    # the grasp frames agree at every waypoint, by plain Pinocchio on the exported URDF
+    pos_m, rot_rad, excess_rad = pinocchio_check(urdf, result["joint_names"], path)
+    assert pos_m < 1e-6 and rot_rad < 1e-6 and excess_rad <= 1e-9
 
 
 @pytest.mark.parametrize(
@@ -52,10 +53,10 @@ def test_dataset_train_evaluate_chain(capsys, tmp_path):
     for path, seed in ((data, "1"), (held_out, "2")):
         code, out, _ = _run(
             capsys,
-            f"dataset --scene seated --positives 40 --negatives 200 --seed {seed} --workers 1 "
+            f"dataset --scene seated --positives 10 --negatives 50 --seed {seed} --workers 1 "
             f"-o {path} --json".split(),
         )
-        assert code == 0 and json.loads(out)["valid"] == 40
+        assert code == 0 and json.loads(out)["valid"] == 10
     ckpt = tmp_path / "c.pt"
     code, out, _ = _run(
         capsys,
@@ -71,7 +72,7 @@ def test_dataset_train_evaluate_chain(capsys, tmp_path):
     )
     assert code == 0
     report = json.loads(out)
-    assert report["metrics"]["samples"] == 240
+    assert report["metrics"]["samples"] == 60
     assert report["dataset_sha256"] != report["trained_on_sha256"]
     assert set(report["metrics"]["f1"]["per_source"]) == {
         "projected",

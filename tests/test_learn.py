@@ -25,10 +25,9 @@ from learn import (
 )
 from learn.model import Normalizer
 from learn.onpolicy import OnPolicyConfig, harvest
-from learn.torch_kinematics import TorchKinematics
-from learn.train import predict
 from planners import CRRTConnectOptions, certify_path, plan, sample_goal
 from toolkit import CheckpointError, DatasetError
+from toolkit.geometry.torch_kinematics import TorchKinematics
 
 
 @pytest.fixture(scope="module")
@@ -37,13 +36,13 @@ def trained(small_data):
 
 
 def test_dataset_composition_and_labels_agree_with_the_analytical_checker(small_data, seated):
-    assert len(small_data) == 720
+    assert len(small_data) == 360
     counts = {s: int((small_data.source == s).sum()) for s in np.unique(small_data.source)}
     assert counts == {
-        "projected": 120,
-        "failed_projection": 120,
-        "hard_negative": 240,
-        "uniform": 240,
+        "projected": 60,
+        "failed_projection": 60,
+        "hard_negative": 120,
+        "uniform": 120,
     }
     assert small_data.valid[small_data.source == "projected"].all()
     assert not small_data.valid[small_data.source != "projected"].any()
@@ -64,7 +63,7 @@ def test_dataset_composition_and_labels_agree_with_the_analytical_checker(small_
 
 
 def test_dataset_is_reproducible_whatever_the_workers():
-    cfg = DatasetConfig(positives=20, negatives=40, chunk_size=10, workers=1)
+    cfg = DatasetConfig(positives=8, negatives=16, chunk_size=4, workers=1)  # two chunks
     a = generate_dataset("supine", cfg, seed=5, progress=False)
     b = generate_dataset("supine", dataclasses.replace(cfg, workers=2), seed=5, progress=False)
     np.testing.assert_array_equal(a.x, b.x)
@@ -100,7 +99,7 @@ def test_normalisation_round_trips(seated):
 
 
 def test_torch_kinematics_equals_pinocchio(supine):
-    kin = TorchKinematics.from_model(supine.model)
+    kin = TorchKinematics.from_tree(supine.model.tree)
     X = np.random.default_rng(2).uniform(supine.model.x_lower, supine.model.x_upper, (15, 10))
     _, grasp = kin(torch.as_tensor(X))
     for i, x in enumerate(X):
@@ -121,8 +120,8 @@ def test_checkpoint_reloads_to_identical_predictions(trained, small_data, tmp_pa
     raw = torch.load(path, weights_only=True)  # the safe loader reads it
     assert raw["dataset_sha256"] == small_data.digest()
     back = load_checkpoint(path)
-    a, ra = predict(trained.net, small_data.x)
-    b, rb = predict(back.net, small_data.x)
+    a, ra = trained.net.predict(small_data.x)
+    b, rb = back.net.predict(small_data.x)
     np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(ra, rb)
     assert back.thresholds == trained.thresholds and back.scene == "seated"
@@ -203,12 +202,12 @@ def test_checker_modes(mode, trained, seated):
         assert all(seated.validity.is_valid(x).valid for x in checker.seen)
     if mode == "bias":
         assert "checker_rejected" not in r.stats
-    if r.success:
-        assert certify_path(seated, r.path).ok
+    assert r.success, r.reason
+    assert certify_path(seated, r.path).ok
 
 
 def load_checkpoint_from(trained):
-    from learn.train import Checkpoint
+    from learn import Checkpoint
 
     return Checkpoint(
         trained.net,

@@ -45,10 +45,10 @@ def test_rollouts_respect_control_bounds_and_limits(scene, request):
     x = system.rest_state()
     # one iteration: nominal controls within the bound, every rollout state within the limits
     U = rng.uniform(-0.2, 0.2, (8, 6))  # a nominal beyond the bound is clipped
-    U_new, nominal, *_ = planner.iterate(x, np.clip(U, -0.05, 0.05), x, rng)
+    U_new, nominal, *_ = planner.update(x, np.clip(U, -0.05, 0.05), x, rng)
     assert np.abs(U_new).max() <= SMALL.control_limit_rad
     assert np.array_equal(nominal[0], x)
-    states, _, _ = planner.rollout(x, rng.uniform(-0.05, 0.05, (64, 8, 6)))
+    states, _, _ = planner.dynamics.rollout(x, rng.uniform(-0.05, 0.05, (64, 8, 6)))
     flat = states.reshape(-1, 10)
     assert np.all(flat >= m.x_lower - 1e-12) and np.all(flat <= m.x_upper + 1e-12)
     # even absurd increments leave the robot within its limits and the arm within its ROM
@@ -57,8 +57,8 @@ def test_rollouts_respect_control_bounds_and_limits(scene, request):
     assert np.all(out >= m.x_lower - 1e-12) and np.all(out <= m.x_upper + 1e-12)
     # an executed command is clipped to the control limit first
     big = np.array([0.3, -0.3, 0.2, -0.2, 0.1, -0.1])
-    a, _ = planner.execute(x, big)
-    b, _ = planner.execute(x, np.clip(big, -0.05, 0.05))
+    a, _ = planner.executor.step(x, big)
+    b, _ = planner.executor.step(x, np.clip(big, -0.05, 0.05))
     assert a is not None and b is not None and np.array_equal(a[-1], b[-1])
 
 
@@ -67,10 +67,11 @@ def test_rollout_states_match_pinocchio_and_stay_near_the_manifold(supine):
     planner = MPPIPlanner(supine, options=SMALL)
     rng = np.random.default_rng(1)
     x = supine.rest_state()
-    states, e_pos, _ = planner.rollout(x, rng.uniform(-0.02, 0.02, (6, 10, 6)))
+    states, e_pos, _ = planner.dynamics.rollout(x, rng.uniform(-0.02, 0.02, (6, 10, 6)))
     flat = states.reshape(-1, 10)
-    T_r = planner.kinematics.transform_grasp_robot_to_world(flat)
-    T_h = planner.kinematics.transform_grasp_human_to_world(flat)
+    kin = planner.kinematics
+    T_r = kin.transform_frame_to_world(flat, kin.grasp_robot)
+    T_h = kin.transform_frame_to_world(flat, kin.grasp_human)
     for i, y in enumerate(flat):
         pin.framesForwardKinematics(m.model, m.data, m.q_from_x(y))
         assert np.abs(m.data.oMf[m.frame_grasp_robot].homogeneous - T_r[i]).max() < 1e-9
@@ -86,10 +87,10 @@ def test_iterations_lower_the_cost_of_a_poor_nominal(scene, request):
     planner = MPPIPlanner(system, options=SMALL)
     x, goal = system.rest_state(), easy_goal(system)
     rng = np.random.default_rng(2)
-    U = -planner.nominal_controls(x, planner.reference_path(x, goal), 10)  # away from the goal
+    U = -planner.guide.controls(x, planner.guide.reference_path(x, goal), 10)  # away from the goal
     costs = []
     for _ in range(8):
-        U, _, cost, _, _ = planner.iterate(x, U, goal, rng)
+        U, _, cost, _, _ = planner.update(x, U, goal, rng)
         costs.append(cost)
     assert costs[-1] < 0.9 * costs[0]
     assert all(b <= 1.01 * a for a, b in itertools.pairwise(costs))

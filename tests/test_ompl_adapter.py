@@ -26,22 +26,33 @@ REPO = Path(__file__).resolve().parents[1]
 N_STATES = 20
 
 
-@pytest.fixture(scope="module")
-def supine() -> CoupledSystem:
-    return CoupledSystem("supine")
-
-
 def _states(system: CoupledSystem, seed: int = 0) -> np.ndarray:
     rng = np.random.default_rng(seed)
     m = system.model
     return rng.uniform(m.x_lower, m.x_upper, size=(N_STATES, 10))
 
 
-def test_names() -> None:
-    assert OMPL_SPACES == ("atlas", "projected", "tangent_bundle")
+def test_names(supine: CoupledSystem, monkeypatch: pytest.MonkeyPatch) -> None:
     assert "RRTConnect" in OMPL_PLANNERS
     for name in OMPL_PLANNERS:
         assert issubclass(getattr(og, name), ob.Planner)
+    built: list[str] = []
+    for cls in ("AtlasStateSpace", "ProjectedStateSpace", "TangentBundleStateSpace"):
+        real = getattr(ob, cls)
+        monkeypatch.setattr(ob, cls, lambda *a, _r=real, _c=cls: built.append(_c) or _r(*a))
+    x0 = supine.rest_state()
+    for space in OMPL_SPACES:  # each space is OMPL's constrained space of that name
+        solve_ompl(
+            supine,
+            x0,
+            [x0],
+            planner="RRTConnect",
+            space=space,
+            projector=supine.projector("analytic"),
+            rng=np.random.default_rng(0),
+            time_limit_s=0.01,
+        )
+    assert built == [s.title().replace("_", "") + "StateSpace" for s in OMPL_SPACES]
 
 
 def test_function_and_jacobian_match_contact_constraint(supine: CoupledSystem) -> None:

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import time
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
 import pytest
 
 from planners import (
@@ -29,30 +29,8 @@ from toolkit.robot_ik import branch_flags
 from toolkit.scene import Pose
 
 
-def independent_check(urdf_path, path: np.ndarray) -> tuple[float, float, float]:
-    """Worst grasp position/rotation error and limit excess, with plain Pinocchio on the URDF."""
-    model = pin.buildModelFromUrdf(str(urdf_path))
-    data = model.createData()
-    idx = [model.joints[model.getJointId(n)].idx_q for n in JOINT_NAMES]
-    fr, fh = model.getFrameId("grasp_robot"), model.getFrameId("grasp_human")
-    worst_p = worst_r = worst_lim = 0.0
-    for x in path:
-        q = np.zeros(model.nq)
-        q[idx] = x
-        pin.framesForwardKinematics(model, data, q)
-        err = pin.log6(data.oMf[fr].inverse() * data.oMf[fh])
-        worst_p = max(worst_p, float(np.linalg.norm(err.linear)))
-        worst_r = max(worst_r, float(np.linalg.norm(err.angular)))
-        worst_lim = max(
-            worst_lim,
-            float(np.max(model.lowerPositionLimit - q)),
-            float(np.max(q - model.upperPositionLimit)),
-        )
-    return worst_p, worst_r, worst_lim
-
-
 @pytest.mark.parametrize("scene", ["supine", "seated"])
-def test_plans_are_certified_at_every_waypoint(scene, request, tmp_path):
+def test_plans_are_certified_at_every_waypoint(scene, request, tmp_path, pinocchio_check):
     system = request.getfixturevalue(scene)
     urdf = export_urdf(system.scene, tmp_path / "system.urdf")
     start = system.rest_state()
@@ -68,7 +46,7 @@ def test_plans_are_certified_at_every_waypoint(scene, request, tmp_path):
         np.testing.assert_array_equal(path[0], start)
         np.testing.assert_allclose(path[-1][6:], goal[6:], atol=1e-9)  # the goal's arm pose
         assert np.abs(np.diff(path, axis=0)).max() <= system.scene.tolerances.max_step_rad + 1e-12
-        p, rot, lim = independent_check(urdf, path)
+        p, rot, lim = pinocchio_check(urdf, JOINT_NAMES, path)
         assert p <= 1e-3 and rot <= 1e-2 and lim <= 1e-9
         assert r.max_contact_pos_error_m <= 1e-3
         for x in path:  # every waypoint passes every validity test
@@ -79,10 +57,11 @@ def test_plans_are_certified_at_every_waypoint(scene, request, tmp_path):
 def test_same_seed_same_plan(supine):
     start = supine.rest_state()
     goal = sample_goal(supine, np.random.default_rng(7))
-    a = plan(supine, start, goal, seed=3)
-    b = plan(supine, start, goal, seed=3)
-    assert a.success == b.success
+    searched = CRRTConnectOptions(try_direct=False)  # sampled, so the seed matters
+    a, b, c = (plan(supine, start, goal, seed=s, options=searched) for s in (3, 3, 4))
+    assert a.success and b.success and c.success, (a.reason, b.reason, c.reason)
     np.testing.assert_array_equal(a.path, b.path)
+    assert not np.array_equal(a.path, c.path)  # another seed, another plan
 
 
 def test_sample_goal_is_valid_clear_and_reproducible(seated):
@@ -108,16 +87,25 @@ def test_state_goal_mode_reaches_the_goal_exactly(supine):
     start = supine.rest_state()
     goal = sample_goal(supine, np.random.default_rng(2001))
     r = plan(supine, start, goal, seed=0, goal_mode="state")
-    if r.success:
-        np.testing.assert_allclose(r.path[-1], goal, atol=1e-9)
+    assert r.success, r.reason
+    np.testing.assert_array_equal(r.path[-1], goal)
+    turned = goal.copy()  # the same robot pose, the last wrist joint a whole turn on
+    turned[5] -= np.copysign(2.0 * np.pi, goal[5])
+    # arm mode ends a whole turn from this goal; state mode never substitutes that end
+    arm = plan(supine, start, turned, seed=0)
+    assert arm.success and np.abs(arm.path[-1] - turned).max() == pytest.approx(2.0 * np.pi)
+    state = plan(supine, start, turned, seed=0, goal_mode="state", time_limit_s=0.2)
+    assert not state.success or np.array_equal(state.path[-1], turned)
 
 
 def test_chart_step_bound_holds_with_coarse_options(supine):
     start = supine.rest_state()
     goal = sample_goal(supine, np.random.default_rng(2002))
-    r = plan(supine, start, goal, seed=1, options=CRRTConnectOptions(extend_step_rad=1.5))
-    if r.success:
-        assert np.abs(np.diff(r.path, axis=0)).max() <= 0.05 + 1e-12
+    coarse = CRRTConnectOptions(extend_step_rad=1.5, try_direct=False)
+    r = plan(supine, start, goal, seed=1, options=coarse)
+    assert r.success, r.reason
+    assert r.stats["iterations"] >= 1 and len(r.path) > 10
+    assert np.abs(np.diff(r.path, axis=0)).max() <= 0.05 + 1e-12
 
 
 def test_certification_rejects_jumps_and_invalid_waypoints(supine):
@@ -196,20 +184,32 @@ def test_unknown_names(supine):
         plan(supine, start, start, space="nope")
 
 
+class RejectEverything:
+    """A learned checker that rates every state invalid: no search with it can succeed."""
+
+    threshold = 0.5
+
+    def probability(self, x: np.ndarray) -> np.ndarray:
+        return np.zeros(len(np.atleast_2d(x)))
+
+
 def test_infeasible_query_fails_within_the_time_limit(supine):
     start = supine.rest_state()
     goal = sample_goal(supine, np.random.default_rng(2004))
+    t0 = time.perf_counter()
     r = plan(
         supine,
         start,
         goal,
         seed=0,
         time_limit_s=0.05,
-        options=CRRTConnectOptions(try_direct=False, extend_step_rad=0.01),
+        checker=RejectEverything(),
+        options=CRRTConnectOptions(checker_mode="learned"),
     )
-    assert r.planning_time_s < 1.0
-    if not r.success:
-        assert "time limit" in r.reason and r.path.shape == (0, 10)
+    elapsed = time.perf_counter() - t0
+    assert not r.success and "time limit" in r.reason and r.path.shape == (0, 10)
+    assert r.stats["iterations"] > 1  # it searched until the limit ...
+    assert 0.05 <= r.planning_time_s <= elapsed < 1.0  # ... and stopped there
 
 
 def test_a_scene_file_other_than_the_built_ins_plans_as_well():

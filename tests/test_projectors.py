@@ -132,15 +132,12 @@ def test_analytic_clips_arm_to_rom(system: CoupledSystem) -> None:
     rest = system.rest_state()
     x = rest.copy()
     x[9] = m.x_lower[9] - 0.2  # elbow hyper-extended
-    x[7] = m.x_upper[7] + 0.3  # beyond full abduction
+    x[7] = m.x_lower[7] - 0.3  # adducted past the range (a pose the robot can hold once clipped)
     r = system.projector("analytic").project(x)
-    expected = np.clip(x[6:], m.x_lower[6:], m.x_upper[6:])
-    np.testing.assert_array_equal(r.x[6:], expected)
+    assert r.success, r.reason
+    np.testing.assert_array_equal(r.x[6:], np.clip(x[6:], m.x_lower[6:], m.x_upper[6:]))
     assert _within_limits(system, r.x)
-    if r.success:
-        assert _on_manifold(system, r.x)
-    else:
-        assert r.reason in FAILURE_REASONS
+    assert _on_manifold(system, r.x)
 
 
 @pytest.mark.parametrize("name", ["analytic", "handshake"])

@@ -55,14 +55,19 @@ def test_contact_residual(system: CoupledSystem) -> None:
     assert r.contact_pos_m == err.pos_m and r.contact_rot_rad == err.rot_rad
 
 
-def test_collision_supine(supine: CoupledSystem) -> None:
+@pytest.fixture(scope="module")
+def in_the_bed(supine: CoupledSystem) -> np.ndarray:
     """Shoulder extended 60 deg puts the supine arm into the bed; the robot holds it there."""
     x = supine.rest_state()
     x[6:] = np.radians([-60.0, 20.0, 0.0, 60.0])
     proj = supine.projector("analytic").project(x)
     assert proj.success
-    x = proj.x
-    np.testing.assert_allclose(x[6:], np.radians([-60.0, 20.0, 0.0, 60.0]), atol=0)
+    np.testing.assert_array_equal(proj.x[6:], x[6:])
+    return proj.x
+
+
+def test_collision_supine(supine: CoupledSystem, in_the_bed: np.ndarray) -> None:
+    x = in_the_bed
     m = supine.model
     d = m.distances(x)
     human_bed = [
@@ -80,8 +85,18 @@ def test_collision_supine(supine: CoupledSystem) -> None:
     assert d[m.pairs.index(pair)] <= 0.0
 
 
-def test_every_reason_is_known() -> None:
-    assert set(REASONS) == {"ok", "robot_limits", "human_rom", "contact_residual", "collision"}
+def test_reasons_are_the_checks_in_order(supine: CoupledSystem, in_the_bed: np.ndarray) -> None:
+    """A state failing several tests reports the first: fixing one at a time walks `REASONS`."""
+    x = in_the_bed.copy()  # colliding
+    x[2] = math.pi + 0.1  # beyond the robot's limits, hence off the manifold too
+    x[9] = -0.1  # beyond the arm's range of motion
+    states = [supine.rest_state(), x.copy()]
+    x[2] = in_the_bed[2]
+    states.append(x.copy())
+    x[9] = in_the_bed[9]
+    x[0] += 0.05
+    states += [x, in_the_bed]
+    assert [supine.validity.is_valid(s).reason for s in states] == list(REASONS)
 
 
 @pytest.mark.parametrize(

@@ -11,7 +11,10 @@ from planners.vector_field import VectorFieldFollower, VectorFieldOptions
 def follower_for(system, **options) -> tuple[MPPIPlanner, VectorFieldFollower]:
     planner = MPPIPlanner(system)
     follower = VectorFieldFollower(
-        planner.proxy, planner._follow, VectorFieldOptions(**options), planner._cost_pairs
+        planner.distances,
+        planner.dynamics.follow,
+        VectorFieldOptions(**options),
+        planner.cost_pairs,
     )
     return planner, follower
 

@@ -3,6 +3,7 @@
 from toolkit.casadi_functions import casadi_functions
 from toolkit.constraint import ContactConstraint, ContactError
 from toolkit.errors import (
+    ArgumentError,
     CheckpointError,
     DatasetError,
     ProjectionError,
@@ -23,6 +24,7 @@ __all__ = [
     "BUILTIN_SCENES",
     "JOINT_NAMES",
     "PROJECTOR_NAMES",
+    "ArgumentError",
     "CheckpointError",
     "ContactConstraint",
     "ContactError",

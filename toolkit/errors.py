@@ -23,6 +23,19 @@ class SceneError(ToolkitError):
         super().__init__(f"{prefix}{message}{where}")
 
 
+class ArgumentError(ToolkitError):
+    """An argument that does not apply to what it was given to (a checker for a planner that cannot
+    use one, options of another planner's type), or an impossible value.
+
+    Attributes:
+        argument: The argument's name (``"checker"``, ``"options"``, ``"--goal-seed"``).
+    """
+
+    def __init__(self, argument: str, message: str) -> None:
+        self.argument = argument
+        super().__init__(f"{argument}: {message}")
+
+
 class StateError(ToolkitError):
     """A state has the wrong shape, holds NaN/inf, or lies outside the joint limits.
 

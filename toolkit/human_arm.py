@@ -77,7 +77,11 @@ def transform_grasp_to_forearm(grasp: GraspSpec) -> np.ndarray:
 
 
 def rpy_from_matrix(R: np.ndarray) -> tuple[float, float, float]:
-    """Roll-pitch-yaw (URDF convention) of a rotation matrix [rad]."""
+    """Roll-pitch-yaw (URDF convention) of a rotation matrix [rad].
+
+    Not ``pin.rpy.matrixToRpy``: that one (Eigen's ``eulerAngles``) rounds differently and splits
+    gimbal lock the other way; the URDF's last bits change and with them the planned paths.
+    """
     pitch = math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))
     if abs(math.cos(pitch)) < 1e-12:
         roll = 0.0

@@ -12,8 +12,9 @@ from __future__ import annotations
 import importlib.metadata
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, cached_property
 from pathlib import Path
+from typing import TYPE_CHECKING
 from xml.sax.saxutils import quoteattr
 
 import coal
@@ -31,6 +32,9 @@ from toolkit.human_arm import (
     origin_xml,
 )
 from toolkit.scene import Obstacle, Scene
+
+if TYPE_CHECKING:
+    from toolkit.geometry import CollisionSet, KinematicTree
 
 ROBOT_JOINT_NAMES: tuple[str, ...] = (
     "shoulder_pan_joint",
@@ -57,24 +61,6 @@ ROBOT_LINKS: tuple[str, ...] = (
 GRIPPER_SELF_EXCLUDED: tuple[str, ...] = ("wrist_1_link", "wrist_2_link", "wrist_3_link")
 MOUNT_EXCLUDED: tuple[str, ...] = ("base_link", "shoulder_link")
 GRIPPER_CLEARANCE_M = 0.005  # gap between the gripper cylinder's end and the forearm surface [m]
-
-
-_REVOLUTE_AXES = {
-    "JointModelRX": (1.0, 0.0, 0.0),
-    "JointModelRY": (0.0, 1.0, 0.0),
-    "JointModelRZ": (0.0, 0.0, 1.0),
-}
-
-
-def joint_axis(joint: pin.JointModel) -> np.ndarray:
-    """Unit rotation axis of a revolute Pinocchio joint model, in the joint's frame."""
-    name = joint.shortname()
-    if name in _REVOLUTE_AXES:
-        return np.array(_REVOLUTE_AXES[name])
-    if name == "JointModelRevoluteUnaligned":
-        axis = np.asarray(joint.extract().axis, dtype=float)
-        return axis / np.linalg.norm(axis)
-    raise NotImplementedError(f"joint type {name} is not supported (only revolute joints)")
 
 
 @dataclass(frozen=True)
@@ -261,6 +247,27 @@ class CoupledModel:
     def q_index(self) -> np.ndarray:
         """Position of each state coordinate in Pinocchio's configuration vector."""
         return self._q_index.copy()
+
+    @cached_property
+    def tree(self) -> KinematicTree:
+        """The kinematic tree every geometry backend walks (extracted once)."""
+        from toolkit.geometry.tree import KinematicTree
+
+        return KinematicTree.from_model(self)
+
+    @cached_property
+    def collision_set(self) -> CollisionSet:
+        """The collision bodies and pairs every geometry backend measures (extracted once)."""
+        from toolkit.geometry.collision_set import CollisionSet
+
+        return CollisionSet.from_model(self)
+
+    @property
+    def moving_links(self) -> tuple[str, ...]:
+        """Owners of the collision bodies that move with the state (the robot's and the arm's
+        links); every other owner is an obstacle of the scene."""
+        owners = set(self.owners.values())
+        return tuple(sorted(n for n in owners if n in ROBOT_LINKS or n.startswith("human_")))
 
     @property
     def v_index(self) -> np.ndarray:

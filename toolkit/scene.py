@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from toolkit.errors import SceneError, UnknownNameError
 
@@ -39,21 +40,8 @@ class Pose:
 
     def matrix(self) -> np.ndarray:
         """4x4 homogeneous transform of this pose (child frame expressed in the parent)."""
-        r, p, y = self.rpy_rad
-        cr, sr, cp, sp, cy, sy = (
-            math.cos(r),
-            math.sin(r),
-            math.cos(p),
-            math.sin(p),
-            math.cos(y),
-            math.sin(y),
-        )
         T = np.eye(4)
-        T[:3, :3] = [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
+        T[:3, :3] = pin.rpy.rpyToMatrix(*self.rpy_rad)
         T[:3, 3] = self.xyz_m
         return T
 

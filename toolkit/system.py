@@ -7,15 +7,9 @@ from pathlib import Path
 import numpy as np
 
 from toolkit.constraint import ContactConstraint
-from toolkit.errors import StateError, UnknownNameError
+from toolkit.errors import StateError
 from toolkit.model import CoupledModel
-from toolkit.projectors import (
-    PROJECTOR_NAMES,
-    AnalyticProjector,
-    DLSProjector,
-    HandshakeProjector,
-    Projector,
-)
+from toolkit.projectors import AnalyticProjector, Projector, build_projector
 from toolkit.robot_ik import RobotIK
 from toolkit.scene import Scene, load_scene
 from toolkit.validity import ValidityChecker, ValidityResult
@@ -37,14 +31,8 @@ class CoupledSystem:
         self._analytic = AnalyticProjector(self.model, self.constraint, self.ik)
 
     def projector(self, name: str) -> Projector:
-        """A new projector by name (``analytic``, ``dls``, ``handshake``)."""
-        if name == "analytic":
-            return AnalyticProjector(self.model, self.constraint, self.ik)
-        if name == "dls":
-            return DLSProjector(self.model, self.constraint)
-        if name == "handshake":
-            return HandshakeProjector(self.model, self.constraint, self.ik)
-        raise UnknownNameError("projector", name, PROJECTOR_NAMES)
+        """A new projector by name (one of `PROJECTOR_NAMES`; `UnknownNameError` otherwise)."""
+        return build_projector(name, self.model, self.constraint, self.ik)
 
     def is_valid(self, x: object) -> ValidityResult:
         """Validity of a state (raises `StateError` for a wrong shape or NaN)."""

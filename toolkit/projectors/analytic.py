@@ -7,32 +7,20 @@ to machine precision, a few tens of microseconds.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from toolkit.constraint import ContactConstraint
-from toolkit.model import CoupledModel
-from toolkit.projectors.base import ProjectionResult
+from toolkit.projectors.base import ProjectionResult, ProjectorBase
 from toolkit.robot_ik import RobotIK
 
 
-class AnalyticProjector:
+@dataclass(eq=False)
+class AnalyticProjector(ProjectorBase):
     """Keep the arm where it is, solve the robot in closed form (branch nearest the seed)."""
 
     name = "analytic"
-
-    def __init__(
-        self,
-        model: CoupledModel,
-        constraint: ContactConstraint,
-        ik: RobotIK,
-        tol_pos_m: float = 1e-6,
-        tol_rot_rad: float = 1e-6,
-    ) -> None:
-        self.model = model
-        self.constraint = constraint
-        self.ik = ik
-        self.tol_pos_m = tol_pos_m
-        self.tol_rot_rad = tol_rot_rad
+    ik: RobotIK
 
     def transform_grasp_human_to_world(self, q_H: np.ndarray) -> np.ndarray:
         """4x4 world pose of ``grasp_human`` for arm angles ``q_H`` (4,) [rad]."""
@@ -55,11 +43,4 @@ class AnalyticProjector:
         m = self.model
         q_H = np.clip(x[6:], m.x_lower[6:], m.x_upper[6:])
         q_R, reason = self.robot_for_arm(q_H, x[:6])
-        if q_R is None:
-            out = np.concatenate([x[:6], q_H])
-            err = self.constraint.error(out)
-            return ProjectionResult(out, False, 1, err.pos_m, err.rot_rad, reason)
-        out = np.concatenate([q_R, q_H])
-        err = self.constraint.error(out)
-        ok = err.pos_m <= self.tol_pos_m and err.rot_rad <= self.tol_rot_rad
-        return ProjectionResult(out, ok, 1, err.pos_m, err.rot_rad, "" if ok else "not_converged")
+        return self.result(np.concatenate([x[:6] if q_R is None else q_R, q_H]), 1, reason)

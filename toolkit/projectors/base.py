@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Protocol
+from dataclasses import dataclass, field
+from typing import ClassVar, Protocol
 
 import numpy as np
+
+from toolkit.constraint import ContactConstraint
+from toolkit.model import CoupledModel
 
 FAILURE_REASONS: tuple[str, ...] = (
     "unreachable",  # no robot inverse-kinematics branch reaches the human grasp pose
@@ -43,3 +46,27 @@ class Projector(Protocol):
     def project(self, x: np.ndarray) -> ProjectionResult:
         """Project ``x``; never raises for an unprojectable state, reports it instead."""
         ...
+
+
+@dataclass(eq=False)
+class ProjectorBase:
+    """What every projector holds: the model, the contact constraint and the success tolerances.
+
+    Attributes:
+        model, constraint: The coupled model and its contact constraint.
+        tol_pos_m: Success tolerance on the contact position error [m].
+        tol_rot_rad: Success tolerance on the contact orientation error [rad].
+    """
+
+    name: ClassVar[str]
+    model: CoupledModel
+    constraint: ContactConstraint
+    tol_pos_m: float = field(default=1e-6, kw_only=True)
+    tol_rot_rad: float = field(default=1e-6, kw_only=True)
+
+    def result(self, x: np.ndarray, iterations: int, reason: str = "") -> ProjectionResult:
+        """Outcome at ``x``: a failure for a given ``reason``, else success iff within tolerance."""
+        err = self.constraint.error(x)
+        ok = not reason and err.pos_m <= self.tol_pos_m and err.rot_rad <= self.tol_rot_rad
+        reason = "" if ok else reason or "not_converged"
+        return ProjectionResult(x, ok, iterations, err.pos_m, err.rot_rad, reason)

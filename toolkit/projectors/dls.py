@@ -8,39 +8,24 @@ not only after clipping at the end.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 import proxsuite
 
-from toolkit.constraint import ContactConstraint
-from toolkit.model import CoupledModel
-from toolkit.projectors.base import ProjectionResult
+from toolkit.projectors.base import ProjectionResult, ProjectorBase
 
 
-class DLSProjector:
+@dataclass(eq=False)
+class DLSProjector(ProjectorBase):
     """Damped Gauss-Newton on the contact residual with joint limits as QP box constraints."""
 
     name = "dls"
-
-    def __init__(
-        self,
-        model: CoupledModel,
-        constraint: ContactConstraint,
-        tol_pos_m: float = 1e-6,
-        tol_rot_rad: float = 1e-6,
-        max_iterations: int = 50,
-        damping: float = 1e-6,
-        mu: float = 1e-2,
-        max_step_rad: float = 0.5,
-    ) -> None:
-        self.model = model
-        self.constraint = constraint
-        self.tol_pos_m = tol_pos_m
-        self.tol_rot_rad = tol_rot_rad
-        self.max_iterations = max_iterations
-        self.damping = damping
-        self.mu = mu
-        self.max_step_rad = max_step_rad
-        self._qp: proxsuite.proxqp.dense.QP | None = None
+    max_iterations: int = 50
+    damping: float = 1e-6
+    mu: float = 1e-2
+    max_step_rad: float = 0.5
+    _qp: proxsuite.proxqp.dense.QP | None = field(default=None, init=False, repr=False)
 
     def _step(self, H: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         if self._qp is None:
@@ -57,7 +42,6 @@ class DLSProjector:
     def project(self, x: np.ndarray) -> ProjectionResult:
         m = self.model
         cur = np.clip(x, m.x_lower, m.x_upper)
-        e = self.constraint.residual(cur)
         for it in range(1, self.max_iterations + 1):
             e, J = self.constraint.residual_and_jacobian(cur)
             pos, rot = float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:]))
@@ -70,8 +54,4 @@ class DLSProjector:
             hi = np.minimum(m.x_upper - cur, self.max_step_rad)
             dx = self._step(H, g, lo, hi)
             cur = np.clip(cur + dx, m.x_lower, m.x_upper)
-        err = self.constraint.error(cur)
-        ok = err.pos_m <= self.tol_pos_m and err.rot_rad <= self.tol_rot_rad
-        return ProjectionResult(
-            cur, ok, self.max_iterations, err.pos_m, err.rot_rad, "" if ok else "not_converged"
-        )
+        return self.result(cur, self.max_iterations)

@@ -9,42 +9,31 @@ numerical iterations; the human IK is numerical, as in the original.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 import pinocchio as pin
 
-from toolkit.constraint import ContactConstraint
-from toolkit.model import CoupledModel
-from toolkit.projectors.base import ProjectionResult
+from toolkit.projectors.base import ProjectionResult, ProjectorBase
 from toolkit.robot_ik import RobotIK
 
 
-class HandshakeProjector:
+@dataclass(eq=False)
+class HandshakeProjector(ProjectorBase):
     """Alternate human IK and robot IK until the grasp frames agree."""
 
     name = "handshake"
+    ik: RobotIK
+    max_outer: int = 10
+    human_ik_iterations: int = 50
+    orientation_weight_m: float = 0.05
+    damping: float = 1e-4
+    _w: np.ndarray = field(init=False, repr=False)  # residual weights [1, m/rad]
+    _h_cols: np.ndarray = field(init=False, repr=False)  # the arm's velocity columns
 
-    def __init__(
-        self,
-        model: CoupledModel,
-        constraint: ContactConstraint,
-        ik: RobotIK,
-        tol_pos_m: float = 1e-6,
-        tol_rot_rad: float = 1e-6,
-        max_outer: int = 10,
-        human_ik_iterations: int = 50,
-        orientation_weight_m: float = 0.05,
-        damping: float = 1e-4,
-    ) -> None:
-        self.model = model
-        self.constraint = constraint
-        self.ik = ik
-        self.tol_pos_m = tol_pos_m
-        self.tol_rot_rad = tol_rot_rad
-        self.max_outer = max_outer
-        self.human_ik_iterations = human_ik_iterations
-        self._w = np.array([1.0, 1.0, 1.0, *(3 * [orientation_weight_m])])  # [1, m/rad]
-        self.damping = damping
-        self._h_cols = model.v_index[6:]
+    def __post_init__(self) -> None:
+        self._w = np.array([1.0, 1.0, 1.0, *(3 * [self.orientation_weight_m])])
+        self._h_cols = self.model.v_index[6:]
 
     def human_ik(self, q_H: np.ndarray, T_target: pin.SE3, q_R: np.ndarray) -> np.ndarray:
         """Arm angles whose grasp frame best matches ``T_target`` (weighted), within the ROM."""
@@ -77,7 +66,6 @@ class HandshakeProjector:
         m = self.model
         cur = x.copy()
         cur[6:] = np.clip(cur[6:], m.x_lower[6:], m.x_upper[6:])
-        reason = "not_converged"
         for it in range(1, self.max_outer + 1):
             T_r = m.transform_grasp_robot_to_world(cur)
             q_H = self.human_ik(cur[6:], T_r, cur[:6])
@@ -85,23 +73,14 @@ class HandshakeProjector:
             T_h = m.transform_grasp_human_to_world(hx).homogeneous
             branches = self.ik.branches(T_h)
             if branches.shape[0] == 0:
-                reason = "unreachable"
-                break
+                return self.result(cur, it, "unreachable")
             sol = self.ik.nearest(T_h, cur[:6], branches)
             if sol is None:
-                reason = "robot_limits"
-                break
+                return self.result(cur, it, "robot_limits")
             new = np.concatenate([sol.q, q_H])
             update = np.abs(new - cur).max()
             cur = new
             err = self.constraint.error(cur)
             if err.pos_m <= self.tol_pos_m and err.rot_rad <= self.tol_rot_rad and update < 1e-6:
                 return ProjectionResult(cur, True, it, err.pos_m, err.rot_rad)
-        else:
-            err = self.constraint.error(cur)
-            ok = err.pos_m <= self.tol_pos_m and err.rot_rad <= self.tol_rot_rad
-            return ProjectionResult(
-                cur, ok, self.max_outer, err.pos_m, err.rot_rad, "" if ok else reason
-            )
-        err = self.constraint.error(cur)
-        return ProjectionResult(cur, False, it, err.pos_m, err.rot_rad, reason)
+        return self.result(cur, self.max_outer)

@@ -1,4 +1,4 @@
-"""Batched NumPy kinematics against Pinocchio: poses, Jacobians, log maps, residual, local IK."""
+"""NumPy geometry backend: Jacobians, residual, local IK and conservative distances."""
 
 from __future__ import annotations
 
@@ -6,8 +6,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from planners.batched_kinematics import BatchedKinematics, log3, log6_linear
 from toolkit import CoupledSystem
+from toolkit.geometry import NumpyDistances, NumpyKinematics
+from toolkit.geometry.collision_set import fit_capsule
 
 TOL = 1e-9
 
@@ -17,27 +18,9 @@ def random_states(system: CoupledSystem, n: int, seed: int) -> np.ndarray:
     return np.random.default_rng(seed).uniform(m.x_lower, m.x_upper, size=(n, 10))
 
 
-@pytest.mark.parametrize("scene", ["supine", "seated"])
-def test_poses_equal_pinocchio(scene, request):
-    system: CoupledSystem = request.getfixturevalue(scene)
-    m = system.model
-    kin = BatchedKinematics(m)
-    X = random_states(system, 60, 0)
-    T_r = kin.transform_grasp_robot_to_world(X)
-    T_h = kin.transform_grasp_human_to_world(X)
-    R, p = kin.joint_transforms(X)
-    for i, x in enumerate(X):
-        pin.framesForwardKinematics(m.model, m.data, m.q_from_x(x))
-        assert np.abs(m.data.oMf[m.frame_grasp_robot].homogeneous - T_r[i]).max() < TOL
-        assert np.abs(m.data.oMf[m.frame_grasp_human].homogeneous - T_h[i]).max() < TOL
-        for j in range(1, m.model.njoints):
-            assert np.abs(m.data.oMi[j].rotation - R[i, j]).max() < TOL
-            assert np.abs(m.data.oMi[j].translation - p[i, j]).max() < TOL
-
-
 def test_frame_jacobians_equal_pinocchio(supine):
     m = supine.model
-    kin = BatchedKinematics(m)
+    kin = NumpyKinematics(m.tree)
     X = random_states(supine, 20, 1)
     cols = m.v_index
     for frame, fid, c in (
@@ -45,7 +28,7 @@ def test_frame_jacobians_equal_pinocchio(supine):
         (kin.grasp_human, m.frame_grasp_human, cols[6:]),
     ):
         _, _, J = kin.frame_jacobian(X, frame)
-        order = np.argsort([kin._joint_by_id[j].column for j in frame.chain])
+        order = np.argsort([m.tree.column(j) for j in frame.chain])
         for i, x in enumerate(X):
             pin.computeJointJacobians(m.model, m.data, m.q_from_x(x))
             pin.updateFramePlacements(m.model, m.data)
@@ -53,31 +36,10 @@ def test_frame_jacobians_equal_pinocchio(supine):
             assert np.abs(J[i][:, order] - ref).max() < TOL
 
 
-def test_log_maps_equal_pinocchio():
-    rng = np.random.default_rng(2)
-    Ms = [pin.SE3.Random() for _ in range(200)]
-    # near the identity and near half turns, where the formulas switch branches
-    for angle in (1e-9, 1e-5, 1e-3, np.pi - 1e-3, np.pi - 1e-7, np.pi):
-        axis = rng.normal(size=3)
-        axis /= np.linalg.norm(axis)
-        Ms.append(pin.SE3(pin.exp3(angle * axis), rng.normal(size=3)))
-    R = np.array([M.rotation for M in Ms])
-    p = np.array([M.translation for M in Ms])
-    w, theta = log3(R)
-    lin = log6_linear(w, theta, p)
-    for k, M in enumerate(Ms):
-        ref = pin.log6(M).vector
-        if theta[k] > np.pi - 1e-6:  # the axis sign is arbitrary at a half turn
-            assert abs(theta[k] - np.linalg.norm(ref[3:])) < 1e-9
-            continue
-        assert np.abs(w[k] - ref[3:]).max() < 1e-9
-        assert np.abs(lin[k] - ref[:3]).max() < 1e-9
-
-
 @pytest.mark.parametrize("scene", ["supine", "seated"])
 def test_contact_error_equals_constraint(scene, request):
     system: CoupledSystem = request.getfixturevalue(scene)
-    kin = BatchedKinematics(system.model)
+    kin = NumpyKinematics(system.model.tree)
     X = random_states(system, 80, 3)
     X[:5] = system.rest_state()  # on the manifold: zero residual
     pos, rot = kin.contact_error(X)
@@ -90,7 +52,7 @@ def test_contact_error_equals_constraint(scene, request):
 
 def test_human_ik_reaches_reachable_targets_and_agrees_with_handshake(supine):
     m = supine.model
-    kin = BatchedKinematics(m)
+    kin = NumpyKinematics(m.tree)
     rng = np.random.default_rng(4)
     x0 = supine.rest_state()
     X = np.repeat(x0[None], 40, axis=0)
@@ -109,7 +71,7 @@ def test_human_ik_reaches_reachable_targets_and_agrees_with_handshake(supine):
 
 def test_human_ik_fits_unreachable_targets_within_the_range_of_motion(seated):
     m = seated.model
-    kin = BatchedKinematics(m)
+    kin = NumpyKinematics(m.tree)
     rng = np.random.default_rng(5)
     w = 0.05  # orientation weight [m/rad]
     # targets near reachable poses, moved off them: the weighted fit is at least as good as the
@@ -137,7 +99,7 @@ def test_human_ik_fits_unreachable_targets_within_the_range_of_motion(seated):
 
 def test_robot_ik_reaches_nearby_targets(seated):
     m = seated.model
-    kin = BatchedKinematics(m)
+    kin = NumpyKinematics(m.tree)
     rng = np.random.default_rng(6)
     x0 = seated.rest_state()
     X = np.repeat(x0[None], 30, axis=0)
@@ -146,3 +108,33 @@ def test_robot_ik_reaches_nearby_targets(seated):
     result = kin.robot_ik(np.repeat(x0[None], 30, axis=0), R_t, p_t, iterations=30)
     assert result.pos_error_m.max() < 1e-9 and result.rot_error_rad.max() < 1e-9
     assert np.abs(result.q - X[:, :6]).max() < 1e-6
+
+
+def test_fitted_capsule_covers_its_points():
+    rng = np.random.default_rng(1)
+    pts = rng.normal(size=(300, 3)) * np.array([0.3, 0.05, 0.02])
+    a, b, r = fit_capsule(pts)
+    ab = b - a
+    t = np.clip((pts - a) @ ab / (ab @ ab), 0.0, 1.0)
+    assert np.all(np.linalg.norm(pts - (a + t[:, None] * ab), axis=1) <= r)
+
+
+def test_cutoff_is_exact_below_and_a_lower_bound_above(supine):
+    proxy = NumpyDistances.from_model(supine.model)
+    rng = np.random.default_rng(3)
+    X = supine.rest_state() + rng.normal(0.0, 0.3, (200, 10))
+    exact = proxy.pair_distances(X)
+    cut = proxy.pair_distances(X, cutoff_m=0.1)
+    near = cut < 0.1
+    assert np.abs(cut[near] - exact[near]).max() < 1e-12
+    assert np.all(cut <= exact + 1e-12)
+    assert np.all(cut[~near] >= 0.1)
+    assert np.allclose(proxy.clearance(X), exact.min(axis=1))
+
+
+def test_mount_pairs_can_be_left_out(seated):
+    proxy = NumpyDistances.from_model(seated.model)
+    keep = proxy.pairs_without("mount")
+    names = [str(seated.model.pairs[k]) for k in keep]
+    assert names and not any("mobile_base" in n for n in names)
+    assert len(keep) < len(seated.model.pairs)

@@ -1,8 +1,8 @@
-"""Batched, differentiable forward kinematics in PyTorch, built from the Pinocchio model.
+"""PyTorch backend: batched, differentiable forward kinematics over a `KinematicTree`.
 
-Walks the model's joints (parents before children): ``oMi = oMi[parent] * jointPlacement *
-Rot(axis, q)``, then frame placements. Used for the checker's contact features and their input
-gradients; tested against Pinocchio.
+``oMi = oMi[parent] * placement * Rot(axis, q)`` for every joint (parents first), then the grasp
+frames' placements. Its tensors are buffers, so a checkpoint's state dict carries them, and
+`structure` the rest.
 """
 
 from __future__ import annotations
@@ -10,11 +10,13 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from toolkit.model import JOINT_NAMES, CoupledModel, joint_axis
+from toolkit.geometry.tree import KinematicTree
+
+GRASP_FRAMES: tuple[str, ...] = ("grasp_robot", "grasp_human")
 
 
 class TorchKinematics(torch.nn.Module):
-    """World positions of every joint origin and poses of ``grasp_robot`` / ``grasp_human``."""
+    """World poses of every joint and of ``grasp_robot`` / ``grasp_human``."""
 
     def __init__(
         self,
@@ -44,19 +46,28 @@ class TorchKinematics(torch.nn.Module):
         self._state_index_t = torch.as_tensor(self.state_index)
 
     @classmethod
-    def from_model(cls, model: CoupledModel) -> TorchKinematics:
-        """The kinematics of a `CoupledModel` (joint tree, placements, axes, grasp frames)."""
-        pm = model.model
-        state_of_q = {int(pm.joints[pm.getJointId(n)].idx_q): i for i, n in enumerate(JOINT_NAMES)}
-        joints = range(1, pm.njoints)
-        frames = [pm.frames[f] for f in (model.frame_grasp_robot, model.frame_grasp_human)]
+    def from_tree(cls, tree: KinematicTree) -> TorchKinematics:
+        """The kinematics of a tree (joints, placements, axes, grasp frames)."""
+        frames = [tree.frames[name] for name in GRASP_FRAMES]
         return cls(
-            parents=[int(pm.parents[j]) for j in joints],
-            state_index=[state_of_q[int(pm.joints[j].idx_q)] for j in joints],
-            frame_joints=[int(f.parentJoint) for f in frames],
-            placements=np.stack([pm.jointPlacements[j].homogeneous for j in joints]),
-            axes=np.stack([joint_axis(pm.joints[j]) for j in joints]),
-            frame_placements=np.stack([f.placement.homogeneous for f in frames]),
+            parents=list(tree.parents),
+            state_index=list(tree.columns),
+            frame_joints=[f.joint for f in frames],
+            placements=np.array(tree.placements),
+            axes=np.array(tree.axes),
+            frame_placements=np.stack([f.placement for f in frames]),
+        )
+
+    @classmethod
+    def from_state_dict(
+        cls, structure: dict[str, list[int]], state: dict[str, torch.Tensor], prefix: str
+    ) -> TorchKinematics:
+        """Rebuild from `structure` and a state dict whose buffers are under ``prefix``."""
+        return cls(
+            structure["parents"],
+            structure["state_index"],
+            structure["frame_joints"],
+            *(state[prefix + n].numpy() for n in ("placements", "axes", "frame_placements")),
         )
 
     def structure(self) -> dict[str, list[int]]:
@@ -85,7 +96,7 @@ class TorchKinematics(torch.nn.Module):
     def forward(
         self, x: torch.Tensor, poses: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Joint origins (N, 10, 3) [m] and grasp frame poses (N, 2, 4, 4) in the world (from
+        """Joint origins (N, J, 3) [m] and grasp frame poses (N, 2, 4, 4) in the world (from
         the joint ``poses`` of `poses` when given)."""
         world = self.poses(x) if poses is None else poses
         origins = world[:, 1:, :3, 3]
@@ -97,26 +108,3 @@ class TorchKinematics(torch.nn.Module):
             dim=1,
         )
         return origins, grasp
-
-
-CONTACT_FEATURES = 38  # width of `contact_features`
-
-
-def contact_features(
-    kin: TorchKinematics, x: torch.Tensor, poses: torch.Tensor | None = None
-) -> torch.Tensor:
-    """Features of a state for the contact-aware checker (N, 38).
-
-    Joint origins in the world (30, in decimetres), the grasp position error ``p_h - p_r`` in
-    the world (3, in centimetres), the rotation error ``vee(R_r^T R_h - R_h^T R_r) / 2`` (3),
-    and log10 of both error norms (2).
-    """
-    origins, grasp = kin(x, poses)
-    T_r, T_h = grasp[:, 0], grasp[:, 1]
-    dp = T_h[:, :3, 3] - T_r[:, :3, 3]
-    Rrel = T_r[:, :3, :3].transpose(1, 2) @ T_h[:, :3, :3]
-    A = 0.5 * (Rrel - Rrel.transpose(1, 2))
-    w = torch.stack([A[:, 2, 1], A[:, 0, 2], A[:, 1, 0]], dim=1)
-    log_p = torch.log10(torch.linalg.norm(dp, dim=1, keepdim=True) + 1e-6)
-    log_r = torch.log10(torch.linalg.norm(w, dim=1, keepdim=True) + 1e-6)
-    return torch.cat([origins.reshape(len(x), -1) * 10.0, dp * 100.0, w, log_p, log_r], dim=1)

@@ -1,0 +1,108 @@
+"""`ArmFollowingDynamics`: MPPI's model of the loop ("clamp by human"): the robot moves, the arm
+follows the grasp.
+
+Controls are robot joint increments ``u`` (6,), at most ``control_limit_rad`` per joint and step:
+``q_R <- clip(q_R + u)`` to the robot's limits; the arm follows the grasp: damped-least-squares
+steps of the human IK (`NumpyKinematics.human_ik`, position first with the orientation weighted
+by ``human_ik_orientation_weight_m``, clipped to the range of motion, warm-started at the previous
+``q_H``) toward the robot's ``grasp_robot`` pose; then damped-least-squares steps of the robot
+toward the arm's ``grasp_human`` pose, as the original re-solved the robot after the human (robot
+FK, human IK, human FK, robot IK). A small orientation weight lets the arm match the grasp
+position alone and leave the wrist to follow whatever orientation results, so that a robot
+command moves the robot by more than commanded. Batched over any number of states.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from planners.mppi_options import MPPIOptions
+
+if TYPE_CHECKING:
+    from toolkit.geometry import NumpyKinematics
+
+
+class ArmFollowingDynamics:
+    """States after robot increments, the arm following (see the module docstring).
+
+    Args:
+        kinematics: The model's batched kinematics.
+        x_lower, x_upper: The state's limits (10,) [rad].
+        options: The MPPI settings (orientation weight, rollout IK iterations).
+    """
+
+    def __init__(
+        self,
+        kinematics: NumpyKinematics,
+        x_lower: np.ndarray,
+        x_upper: np.ndarray,
+        options: MPPIOptions,
+    ) -> None:
+        self.kinematics = kinematics
+        self._lo, self._hi = x_lower[:6].copy(), x_upper[:6].copy()
+        self.options = options
+
+    def __call__(
+        self,
+        x: np.ndarray,
+        u: np.ndarray,
+        human_iterations: int,
+        robot_iterations: int,
+        step_tol_rad: float = 0.0,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """States (N, 10) after robot increments ``u`` (N, 6) [rad], and the grasp mismatch.
+
+        Returns ``(x_next, e_pos_m, e_rot_rad)``: the mismatch (N,) between the commanded robot
+        grasp pose and the arm's after it followed, before the robot re-solve. Rollouts run a
+        fixed number of IK steps (``step_tol_rad = 0``); an executed step stops the human IK once
+        its steps fall below ``step_tol_rad``.
+        """
+        kin = self.kinematics
+        out = np.array(x, dtype=float)
+        out[:, :6] = np.clip(out[:, :6] + u, self._lo, self._hi)
+        R_r, p_r = kin.grasp_robot_pose(out)
+        ik = kin.human_ik(
+            out,
+            R_r,
+            p_r,
+            iterations=human_iterations,
+            orientation_weight_m=self.options.human_ik_orientation_weight_m,
+            tol_pos_m=0,
+            tol_rot_rad=0,
+            step_tol_rad=step_tol_rad,
+        )
+        out[:, 6:] = ik.q
+        if robot_iterations > 0:
+            rk = kin.robot_ik(
+                out,
+                ik.R,
+                ik.p,
+                iterations=robot_iterations,
+                tol_pos_m=0,
+                tol_rot_rad=0,
+                evaluate_last=False,
+            )
+            out[:, :6] = rk.q
+        return out, ik.pos_error_m, ik.rot_error_rad
+
+    def follow(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """States (N, 10) after increments ``u`` (N, 6) with the rollouts' IK iterations."""
+        o = self.options
+        return self(x, u, o.rollout_human_ik_iterations, o.rollout_robot_iterations)[0]
+
+    def rollout(self, x0: np.ndarray, V: np.ndarray) -> tuple[np.ndarray, ...]:
+        """States (K, H, 10) and grasp mismatches (K, H) of control sequences ``V`` (K, H, 6)."""
+        o = self.options
+        K, H, _ = V.shape
+        states = np.empty((K, H, 10))
+        e_pos = np.empty((K, H))
+        e_rot = np.empty((K, H))
+        x = np.repeat(np.asarray(x0, dtype=float)[None], K, axis=0)
+        for t in range(H):
+            x, e_pos[:, t], e_rot[:, t] = self(
+                x, V[:, t], o.rollout_human_ik_iterations, o.rollout_robot_iterations
+            )
+            states[:, t] = x
+        return states, e_pos, e_rot

@@ -1,0 +1,27 @@
+"""One description of the coupled model's geometry, and the backends that evaluate it.
+
+`KinematicTree` (joints, frames, chains) and `CollisionSet` (bodies, bounding capsules, surface
+points, checked pairs) are extracted once from `toolkit.CoupledModel` (its ``tree`` and
+``collision_set``). The backends only walk and measure them: NumPy, batched
+(`NumpyKinematics`, `NumpyDistances`); PyTorch, differentiable (`TorchKinematics`,
+`TorchDistances`, imported from their modules so that ``import toolkit`` does not load torch);
+CasADi, symbolic (`toolkit.geometry.casadi_kinematics`). The log maps (`lie`) and primitive
+distances (`primitives`) are written once for all of them (`ops`).
+"""
+
+from toolkit.geometry.collision_set import Body, CollisionSet, PairSpec
+from toolkit.geometry.numpy_distances import NumpyDistances
+from toolkit.geometry.numpy_kinematics import IKResult, NumpyKinematics
+from toolkit.geometry.tree import FrameSpec, KinematicTree, joint_axis
+
+__all__ = [
+    "Body",
+    "CollisionSet",
+    "FrameSpec",
+    "IKResult",
+    "KinematicTree",
+    "NumpyDistances",
+    "NumpyKinematics",
+    "PairSpec",
+    "joint_axis",
+]
