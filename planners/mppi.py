@@ -87,7 +87,12 @@ class MPPIPlanner:
     ) -> None:
         self.options = o = options or MPPIOptions()
         self.kinematics, self.distances = batched_geometry(system.model)
-        self.cost_pairs = self.distances.pairs_without("mount") if o.collision_skip_mount else None
+        # the robot self-pairs only the audit checks (the wrist folded onto the forearm) are left
+        # to the executed states' mesh check: their bounding capsules overlap near every contact
+        pairs = self.distances.pairs_without("mount") if o.collision_skip_mount else None
+        if pairs is None:
+            pairs = np.arange(len(system.model.pairs))
+        self.cost_pairs = np.setdiff1d(pairs, system.model.audited_pairs)
         lo, hi = system.model.x_lower, system.model.x_upper
         self.dynamics = ArmFollowingDynamics(self.kinematics, lo, hi, o)
         self.cost = RolloutCost(self.distances, self.cost_pairs, lo, hi, o)

@@ -211,6 +211,8 @@ class CoupledModel:
         geom_model, geom_data: coal collision geometry and its data.
         x_lower, x_upper: Joint limits of the 10-D state [rad] (human limits = range of motion).
         pairs: The checked collision pairs, in ``geom_model.collisionPairs`` order.
+        audited_pairs: Indices into ``pairs`` of the robot self-pairs the SRDF disables but that
+            are checked because their links are not adjacent (forearm and wrist among them).
     """
 
     def __init__(self, scene: Scene) -> None:
@@ -341,11 +343,15 @@ class CoupledModel:
             for gid, name in owner.items()
         }
         kind = {o.name: o.kind for o in scene.obstacles}
-        disabled = set()
-        for el in ET.parse(res.srdf_path).getroot().iter("disable_collisions"):
-            disabled.add(frozenset((el.get("link1"), el.get("link2"))))
-        for link in GRIPPER_SELF_EXCLUDED:
-            disabled.add(frozenset((GRIPPER_LINK, link)))
+        # robot self-pairs the SRDF (or our gripper list) disables stay unchecked only where the
+        # links are adjacent: on the contact manifold the wrist folds back onto the forearm far
+        # more often than in the random samples such lists are made from
+        candidates = [
+            (el.get("link1"), el.get("link2"))
+            for el in ET.parse(res.srdf_path).getroot().iter("disable_collisions")
+        ] + [(GRIPPER_LINK, link) for link in GRIPPER_SELF_EXCLUDED]
+        disabled = {frozenset(p) for p in candidates if self._adjacent(*p)}
+        audited = {frozenset(p) for p in candidates} - disabled
         disabled.add(frozenset((GRIPPER_LINK, HUMAN_FOREARM_LINK)))  # the grasp itself
 
         def checked(a: str, b: str) -> bool:
@@ -369,8 +375,14 @@ class CoupledModel:
                 if checked(owner[a], owner[b]):
                     keep.addCollisionPair(pin.CollisionPair(a, b))
                     self.pairs.append(CollisionPair(owner[a], owner[b]))
+        self.audited_pairs = np.array(
+            [k for k, p in enumerate(self.pairs) if frozenset((p.first, p.second)) in audited],
+            dtype=int,
+        )
         self.geom_model = keep
         self.geom_data = pin.GeometryData(keep)
+        for request in self.geom_data.collisionRequests:  # touching is colliding
+            request.security_margin = scene.tolerances.collision_margin_m
         human_ids = {g for g, n in owner.items() if n.startswith("human_")}
         self.human_environment_pairs = np.array(
             [
@@ -382,8 +394,14 @@ class CoupledModel:
             dtype=int,
         )
 
+    def _adjacent(self, a: str, b: str) -> bool:
+        """Whether two links hang on the same joint or on a joint and its parent."""
+        ja, jb = (self.model.frames[self.model.getFrameId(n)].parentJoint for n in (a, b))
+        return ja == jb or self.model.parents[ja] == jb or self.model.parents[jb] == ja
+
     def first_collision(self, x: np.ndarray) -> CollisionPair | None:
-        """The first colliding pair at state ``x``, or None when collision-free."""
+        """The first colliding pair at state ``x`` (nearer than the scene's collision margin,
+        touching included), or None when collision-free."""
         q = self.q_from_x(x)
         if not pin.computeCollisions(
             self.model, self.data, self.geom_model, self.geom_data, q, True

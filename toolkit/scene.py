@@ -150,12 +150,14 @@ class Tolerances:
         contact_rot_rad: Largest accepted grasp-frame orientation error [rad].
         goal_clearance_m: Clearance kept by sampled goals between arm and body/furniture [m].
         max_step_rad: Largest joint change between consecutive waypoints of a returned path [rad].
+        collision_margin_m: Bodies nearer than this collide (so touching is a collision) [m].
     """
 
     contact_pos_m: float
     contact_rot_rad: float
     goal_clearance_m: float
     max_step_rad: float
+    collision_margin_m: float
 
 
 @dataclass(frozen=True)
@@ -380,12 +382,15 @@ def _read_obstacle(t: _Table) -> Obstacle:
 
 
 def _read_tolerances(t: _Table) -> Tolerances:
-    t.expect("contact_pos_m", "contact_rot_rad", "goal_clearance_m", "max_step_rad")
+    t.expect(
+        "contact_pos_m", "contact_rot_rad", "goal_clearance_m", "max_step_rad", "collision_margin_m"
+    )
     tol = Tolerances(
         contact_pos_m=t.number("contact_pos_m", 1e-9, 0.1),
         contact_rot_rad=t.number("contact_rot_rad", 1e-9, 1.0),
         goal_clearance_m=t.number("goal_clearance_m", 0.0, 0.5),
         max_step_rad=t.number("max_step_rad", 1e-3, 1.0),
+        collision_margin_m=t.number("collision_margin_m", 1e-6, 0.05),
     )
     t.done()
     return tol
