@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from toolkit.geometry.collision_set import CollisionSet
+from toolkit.geometry.collision_set import ROUND, CollisionSet
 from toolkit.geometry.ops import torch_ops
 from toolkit.geometry.primitives import segment_distance, signed_distance
 
@@ -84,12 +84,10 @@ class TorchDistances(nn.Module):
         """The distances of ``collision_set``'s pairs, in its order."""
         bodies = collision_set.bodies
         segs, seg_index = [], []
-        for body in bodies:
-            seg_index.append(list(range(len(segs), len(segs) + len(body.capsules))))
-            if body.shape in ("mesh", "sphere", "capsule"):
-                segs += [(a, b, body.joint, r) for a, b, r in body.capsules]
-            else:
-                seg_index[-1] = []
+        for body in bodies:  # segments of meshes (bounding capsules) and round bodies (exact)
+            used = body.capsules if body.shape in ("mesh", *ROUND) else ()
+            seg_index.append(list(range(len(segs), len(segs) + len(used))))
+            segs += [(a, b, body.joint, r) for a, b, r in used]
         groups, seg_items = [], {}
         for k, pair in enumerate(collision_set.pairs):
             if pair.kind == "segments":
