@@ -36,6 +36,11 @@ A learned checker takes part in OMPL's state validity test (`OMPLOptions.checker
 Every callback catches its exceptions (an exception escaping a callback aborts the process under
 the threaded planners). All OMPL objects live in `_solve`'s scope and the callbacks capture no
 OMPL object, so no reference cycle keeps them alive (which would print "nanobind: leaked" at exit).
+
+OMPL checks its time limit only between iterations, and its atlas sampler can loop inside native
+code for minutes (seen on seated queries with a 1 s limit). So each search runs in a forked worker
+process (`planners.hard_deadline`) that is stopped `OVERRUN_GRACE_S` after the time limit; the
+query then fails with that reason. The worker's counts come back with its result.
 """
 
 from __future__ import annotations
@@ -44,6 +49,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 import ompl.base as ob
@@ -51,6 +57,7 @@ import ompl.geometric as og
 import ompl.util as ou
 
 from planners.checker_mode import CheckerMode, StateChecker, checker_mode
+from planners.hard_deadline import run_with_hard_deadline
 from planners.result import SearchResult
 from toolkit import CoupledSystem, UnknownNameError
 from toolkit.projectors import Projector
@@ -86,6 +93,7 @@ ATLAS_EPSILON = 0.05
 ATLAS_RHO = 0.25
 ATLAS_ALPHA = math.pi / 8.0
 ATLAS_EXPLORATION = 0.75
+OVERRUN_GRACE_S = 1.0  # past the time limit, a search still running in OMPL's code is stopped
 
 
 @dataclass(frozen=True)
@@ -233,7 +241,9 @@ def solve_ompl(
     Returns:
         The interpolated OMPL path as an (n, 10) array; ``success`` only for an exact solution.
         ``tree_sizes`` is the planner data's vertex count; ``iterations`` is 0 (not reported);
-        ``stats`` holds the checker mode's counts.
+        ``stats`` holds the checker mode's counts and the OMPL space's class name. A search
+        still running `OVERRUN_GRACE_S` past the time limit is stopped and fails with that
+        reason.
 
     Raises:
         UnknownNameError: unknown planner, space or checker mode.
@@ -254,18 +264,32 @@ def solve_ompl(
         # Errors only: the informed planners warn on every call that a constrained space is
         # "not metric" and that their sampler treats it as a real vector space.
         ou.setLogLevel(ou.LOG_ERROR)
-        return _solve(
-            system,
-            np.asarray(start, dtype=float),
-            [np.asarray(g, dtype=float) for g in goals],
-            planner,
-            space,
-            projector,
-            time_limit_s,
-            mode,
+        outcome = run_with_hard_deadline(
+            partial(
+                _solve,
+                system,
+                np.asarray(start, dtype=float),
+                [np.asarray(g, dtype=float) for g in goals],
+                planner,
+                space,
+                projector,
+                time_limit_s,
+                mode,
+            ),
+            float(time_limit_s) + OVERRUN_GRACE_S,
         )
     finally:
         ou.setLogLevel(previous_level)
+    if outcome.value is not None:
+        return outcome.value
+    if outcome.killed:
+        reason = (
+            f"OMPL {planner} on {space} did not stop at its {time_limit_s:g} s time limit (stuck "
+            f"in OMPL's own code); its worker process was stopped {OVERRUN_GRACE_S:g} s later"
+        )
+    else:
+        reason = f"OMPL {planner} on {space} failed: {outcome.error}"
+    return SearchResult(False, np.empty((0, AMBIENT_DIM)), reason, (), 0, 0, 0)
 
 
 def _solve(
@@ -352,7 +376,7 @@ def _solve(
         constraint.projection_calls,
         constraint.projection_successes,
         0,
-        dict(mode.stats),
+        {**mode.stats, "ompl_space": type(css).__name__},
     )
     ss.clear()
     css.clear()

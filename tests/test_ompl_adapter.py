@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ from planners.goals import sample_goal
 from planners.ompl_adapter import (
     OMPL_PLANNERS,
     OMPL_SPACES,
+    OVERRUN_GRACE_S,
     ContactOMPLConstraint,
     solve_ompl,
 )
@@ -32,17 +34,14 @@ def _states(system: CoupledSystem, seed: int = 0) -> np.ndarray:
     return rng.uniform(m.x_lower, m.x_upper, size=(N_STATES, 10))
 
 
-def test_names(supine: CoupledSystem, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_names(supine: CoupledSystem) -> None:
     assert "RRTConnect" in OMPL_PLANNERS
     for name in OMPL_PLANNERS:
         assert issubclass(getattr(og, name), ob.Planner)
-    built: list[str] = []
-    for cls in ("AtlasStateSpace", "ProjectedStateSpace", "TangentBundleStateSpace"):
-        real = getattr(ob, cls)
-        monkeypatch.setattr(ob, cls, lambda *a, _r=real, _c=cls: built.append(_c) or _r(*a))
     x0 = supine.rest_state()
+    built = []
     for space in OMPL_SPACES:  # each space is OMPL's constrained space of that name
-        solve_ompl(
+        r = solve_ompl(
             supine,
             x0,
             [x0],
@@ -52,7 +51,30 @@ def test_names(supine: CoupledSystem, monkeypatch: pytest.MonkeyPatch) -> None:
             rng=np.random.default_rng(0),
             time_limit_s=0.01,
         )
+        built.append(r.stats["ompl_space"])
     assert built == [s.title().replace("_", "") + "StateSpace" for s in OMPL_SPACES]
+
+
+def test_a_search_stuck_in_the_atlas_sampler_ends_at_its_time_limit(
+    seated: CoupledSystem,
+) -> None:
+    """Seated, rest start, goal seed 7007, planner seed 7, dls, 1 s: before the worker process,
+    OMPL's atlas sampler looped in native code for minutes (issue 10)."""
+    goal = sample_goal(seated, np.random.default_rng(7007))
+    t0 = time.perf_counter()
+    r = plan(
+        seated,
+        seated.rest_state(),
+        goal,
+        planner="RRTConnect",
+        projector="dls",
+        time_limit_s=1.0,
+        seed=7,
+    )
+    elapsed = time.perf_counter() - t0
+    assert not r.success
+    assert "did not stop at its 1 s time limit" in r.reason
+    assert elapsed < 1.0 + OVERRUN_GRACE_S + 1.0  # setup and the goal's branch search aside
 
 
 def test_function_and_jacobian_match_contact_constraint(supine: CoupledSystem) -> None:

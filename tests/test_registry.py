@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import multiprocessing
 
 import numpy as np
 import pytest
@@ -26,16 +27,23 @@ from toolkit import ArgumentError, CoupledSystem, UnknownNameError
 
 
 class ConstantChecker:
-    """A learned checker stand-in: the same probability for every state, and a call count."""
+    """A learned checker stand-in: the same probability for every state, and a call count.
+
+    The count is in shared memory, so calls made in OMPL's forked worker process count too.
+    """
 
     def __init__(self, probability: float, *args: object, **kwargs: object) -> None:
         self.p = probability
         self.threshold = 0.5
-        self.states = 0
+        self._states = multiprocessing.get_context("fork").Value("q", 0, lock=False)
+
+    @property
+    def states(self) -> int:
+        return int(self._states.value)
 
     def probability(self, x: np.ndarray) -> np.ndarray:
         x = np.atleast_2d(x)
-        self.states += len(x)
+        self._states.value += len(x)
         return np.full(len(x), self.p)
 
 
