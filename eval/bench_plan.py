@@ -22,6 +22,7 @@ from tqdm import tqdm
 
 from planners import CRRTConnectOptions, plan, sample_goal
 from toolkit import PROJECTOR_NAMES, CoupledSystem
+from toolkit.projectors.base import FAILURE_REASONS
 
 
 @dataclass(frozen=True)
@@ -53,12 +54,18 @@ ALL_VARIANTS = (
 
 
 def projection_stats(system: CoupledSystem, name: str, samples: int, seed: int) -> dict:
-    """Success rates and median time of one projector on random samples."""
+    """Success rates, failures by reason and median time of one projector on random samples.
+
+    ``valid + state_invalid + not_converged + unreachable + robot_limits == samples``: a
+    projection either succeeds and passes (``valid``) or fails the validity test
+    (``state_invalid``), or fails for one of `toolkit.projectors.base.FAILURE_REASONS`.
+    """
     rng = np.random.default_rng(seed)
     m = system.model
     rest = system.rest_state()
     projector = system.projector(name)
-    times, converged, valid = [], 0, 0
+    times = []
+    counts = dict.fromkeys(("valid", "state_invalid", *FAILURE_REASONS), 0)
     for _ in range(samples):
         x = rest.copy()
         if name == "analytic":
@@ -68,13 +75,16 @@ def projection_stats(system: CoupledSystem, name: str, samples: int, seed: int) 
         t = time.perf_counter()
         r = projector.project(x)
         times.append(time.perf_counter() - t)
-        converged += r.success
-        valid += bool(r.success and system.validity.is_valid(r.x))
+        if not r.success:
+            counts[r.reason] += 1
+        else:
+            counts["valid" if system.validity.is_valid(r.x) else "state_invalid"] += 1
     return {
         "projector": name,
         "samples": samples,
-        "converged_rate": converged / samples,
-        "valid_rate": valid / samples,
+        "converged_rate": (counts["valid"] + counts["state_invalid"]) / samples,
+        "valid_rate": counts["valid"] / samples,
+        **counts,
         "median_time_us": float(np.median(times) * 1e6),
     }
 
@@ -86,8 +96,13 @@ def run_variant(
     time_limit_s: float,
     goal_seed: int,
     progress: bool,
+    max_failures: int | None = None,
 ) -> dict:
-    """Plan ``trials`` queries with one variant; return its summary row."""
+    """Plan ``trials`` queries with one variant; return its summary row.
+
+    With ``max_failures``, stop after that many unsolved queries plus one; ``trials`` in the row
+    is then the number of queries planned.
+    """
     start = system.rest_state()
     times, ok, calls, succ, pos, rot = [], 0, 0, 0, [], []
     options = CRRTConnectOptions(sampler=variant.sampler) if variant.planner == "crrtc" else None
@@ -117,10 +132,12 @@ def run_variant(
         if r.success:
             pos.append(r.max_contact_pos_error_m)
             rot.append(r.max_contact_rot_error_rad)
+        if max_failures is not None and len(times) - ok > max_failures:
+            break
     return {
         "scene": system.scene.name,
         "variant": variant.label,
-        "trials": trials,
+        "trials": len(times),
         "success": ok,
         "median_time_s": float(np.median(times)),
         "p95_time_s": float(np.percentile(times, 95)),

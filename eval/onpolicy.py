@@ -4,14 +4,16 @@
         --data-out supine_onpolicy.npz --checkpoint-out supine_onpolicy.pt
 
 Retraining uses the base dataset plus the harvested one, a heavier positive-class weight and a
-higher recall target; the report gives recall on the harvested validation states.
+higher recall target; the report gives recall on the harvested validation states. The checkpoint
+is what ``python -m eval.onpolicy_50`` (Table III) evaluates.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-from dataclasses import replace
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -19,8 +21,62 @@ from learn.checkpoint import save_checkpoint
 from learn.dataset import Dataset
 from learn.onpolicy import OnPolicyConfig, harvest
 from learn.report import format_metrics
-from learn.train import TrainConfig, train
+from learn.train import TrainConfig, TrainResult, train
 from toolkit import CoupledSystem
+
+
+@dataclass(frozen=True)
+class Retrained:
+    """An on-policy retraining: the harvested states, the trained checker and its report."""
+
+    harvested: Dataset
+    result: TrainResult
+    report: dict[str, Any]
+
+
+def retrain(
+    system: CoupledSystem,
+    base: Dataset,
+    plans: int = 50,
+    epochs: int = 100,
+    features: str = "distance",
+    pos_weight_factor: float = 3.0,
+    recall_target: float = 0.995,
+    seed: int = 0,
+    progress: bool = True,
+) -> Retrained:
+    """Harvest ``plans`` analytical plans' states, retrain on ``base`` plus them (positive weight
+    ``pos_weight_factor`` x negatives/positives, recall target ``recall_target``), and report the
+    recall on the harvested validation states at both thresholds."""
+    on = harvest(
+        system,
+        replace(OnPolicyConfig(), plans=plans),
+        np.random.default_rng(seed),
+        progress=progress,
+    )
+    data = Dataset.concatenate([base, on])
+    data.scene = base.scene
+    ratio = float((~data.valid).sum() / data.valid.sum())
+    config = TrainConfig(
+        epochs=epochs,
+        features=features,
+        seed=seed,
+        pos_weight=pos_weight_factor * ratio,
+        recall_target=recall_target,
+    )
+    result = train(data, config, progress=progress)
+    val_on = result.validation_indices[result.validation_indices >= len(base)]
+    probs, _ = result.net.predict(data.x[val_on])
+    report: dict[str, Any] = {
+        "on_policy_states": len(on),
+        "on_policy_valid": int(on.valid.sum()),
+        "validation_on_policy_states": len(val_on),
+    }
+    pos = data.valid[val_on]
+    for name, t in result.thresholds.items():
+        report[f"on_policy_recall_{name}"] = float((probs[pos] >= t).mean()) if pos.any() else None
+    report["thresholds"] = result.thresholds
+    return Retrained(on, result, report)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -42,40 +98,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--checkpoint-out", required=True)
     ap.add_argument("--json", help="write the report to this JSON file")
     args = ap.parse_args(argv)
-    system = CoupledSystem(args.scene)
-    on = harvest(
-        system, replace(OnPolicyConfig(), plans=args.plans), np.random.default_rng(args.seed)
+    run = retrain(
+        CoupledSystem(args.scene),
+        Dataset.load(args.base),
+        args.plans,
+        args.epochs,
+        args.features,
+        args.pos_weight_factor,
+        args.recall_target,
+        args.seed,
     )
-    on.save(args.data_out)
-    base = Dataset.load(args.base)
-    data = Dataset.concatenate([base, on])
-    data.scene = base.scene
-    ratio = float((~data.valid).sum() / data.valid.sum())
-    config = TrainConfig(
-        epochs=args.epochs,
-        features=args.features,
-        seed=args.seed,
-        pos_weight=args.pos_weight_factor * ratio,
-        recall_target=args.recall_target,
-    )
-    result = train(data, config)
-    save_checkpoint(result, args.checkpoint_out, extra={"on_policy_states": len(on)})
-    val_on = result.validation_indices[result.validation_indices >= len(base)]
-    probs, _ = result.net.predict(data.x[val_on])
-    report = {
-        "on_policy_states": len(on),
-        "on_policy_valid": int(on.valid.sum()),
-        "validation_on_policy_states": len(val_on),
-    }
-    for name, t in result.thresholds.items():
-        pos = data.valid[val_on]
-        report[f"on_policy_recall_{name}"] = float((probs[pos] >= t).mean()) if pos.any() else None
-    report["thresholds"] = result.thresholds
-    print(format_metrics(result.metrics))
-    print(json.dumps(report, indent=2))
+    run.harvested.save(args.data_out)
+    save_checkpoint(run.result, args.checkpoint_out, extra={"on_policy_states": len(run.harvested)})
+    print(format_metrics(run.result.metrics))
+    print(json.dumps(run.report, indent=2))
     if args.json:
         with open(args.json, "w", encoding="utf-8") as f:
-            json.dump({"report": report, "metrics": result.metrics}, f, indent=2)
+            json.dump({"report": run.report, "metrics": run.result.metrics}, f, indent=2)
     return 0
 
 

@@ -6,7 +6,8 @@ converge or ended invalid), ``hard_negative`` (perturbations of projected positi
 invalid: half off the manifold, half moved along it into collision or out of range), and
 ``uniform`` (uniform robot-human samples). Every label is `toolkit.ValidityChecker.is_valid` of
 the stored state, and each state also stores its contact residual, minimum collision distance and
-range-of-motion margin.
+range-of-motion margin; the labels of a chunk are computed in one batch
+(`toolkit.batched_validity.BatchedValidity`, which gives the same answers).
 
 Positives come half from the paper's sampler (uniform robot angles, the arm at rest, then the
 ``handshake`` projector) and half from ours (uniform arm angles, then the ``analytic`` projector on
@@ -16,6 +17,7 @@ a random robot branch); the array ``projector`` says which.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import math
 import multiprocessing as mp
@@ -27,6 +29,8 @@ import numpy as np
 from tqdm import tqdm
 
 from toolkit import CoupledSystem, DatasetError, Scene, load_scene
+from toolkit.batched_validity import BatchedValidity
+from toolkit.file_kind import HEAD_BYTES, ZIP_ARCHIVE, file_kind
 from toolkit.projectors.base import FAILURE_REASONS
 
 SOURCES: tuple[str, ...] = ("projected", "failed_projection", "hard_negative", "uniform")
@@ -118,56 +122,96 @@ class Dataset:
         h.update(np.ascontiguousarray(self.valid, dtype=bool).tobytes())
         return h.hexdigest()
 
-    def save(self, path: str | Path) -> Path:
-        path = Path(path)
-        arrays = {k: getattr(self, k) for k in ARRAYS}
+    def to_bytes(self) -> bytes:
+        """The dataset as the bytes of a compressed ``.npz`` file (what `save` writes)."""
+        buf = io.BytesIO()
         np.savez_compressed(
-            path,
-            **arrays,
+            buf,
+            **{k: getattr(self, k) for k in ARRAYS},
             scene=np.array(self.scene),
             seed=np.array(self.seed),
             x_lower=self.x_lower,
             x_upper=self.x_upper,
             stats=np.array(json.dumps(self.stats)),
         )
-        return path if path.suffix == ".npz" else path.with_suffix(path.suffix + ".npz")
+        return buf.getvalue()
+
+    @staticmethod
+    def file_path(path: str | Path) -> Path:
+        """Where `save` writes ``path``: with ``.npz`` appended unless it already ends so."""
+        path = Path(path)
+        return path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
+
+    def save(self, path: str | Path) -> Path:
+        """Write the dataset to `file_path` ``(path)`` and return that path (the command line
+        writes `to_bytes` atomically instead)."""
+        path = self.file_path(path)
+        path.write_bytes(self.to_bytes())
+        return path
 
     @staticmethod
     def load(path: str | Path) -> Dataset:
-        """Load and check a dataset file; raises `DatasetError` for a missing or corrupt file."""
+        """Load and check a dataset file.
+
+        Raises:
+            DatasetError: naming the file, when it is missing, not a ``.npz`` archive (saying
+                what it is instead), damaged or truncated, or without the expected arrays.
+        """
         path = str(path)
+        expected = "expected a .npz dataset written by m4c dataset"
+        try:
+            with open(path, "rb") as f:
+                head = f.read(HEAD_BYTES)
+        except FileNotFoundError as exc:
+            raise DatasetError("no such file", path) from exc
+        except IsADirectoryError as exc:
+            raise DatasetError(f"is a directory; {expected}", path) from exc
+        except OSError as exc:
+            raise DatasetError(f"cannot read: {exc.strerror or exc}", path) from exc
+        kind = file_kind(head)
+        if kind != ZIP_ARCHIVE:
+            raise DatasetError(f"not a dataset: it is {kind}; {expected}", path)
         try:
             with np.load(path, allow_pickle=False) as f:
                 data = {k: f[k] for k in f.files}
-        except (OSError, ValueError, EOFError) as exc:
-            raise DatasetError(f"cannot read dataset: {exc}", path) from exc
+        except Exception as exc:  # numpy and zipfile raise many types for damaged archives
+            if isinstance(exc, ValueError) and "pickle" in str(exc):  # an object array
+                what = "not a dataset: it holds Python objects, which a dataset never does"
+            else:
+                what = f"damaged or truncated .npz archive ({type(exc).__name__})"
+            raise DatasetError(f"{what}; {expected}", path) from exc
         missing = [k for k in (*ARRAYS, "scene", "seed", "x_lower", "x_upper") if k not in data]
         if missing:
-            raise DatasetError(f"missing arrays {missing}", path)
-        n = len(data["x"])
-        if data["x"].ndim != 2 or data["x"].shape[1] != 10:
-            raise DatasetError(f"x has shape {data['x'].shape}, expected (N, 10)", path)
-        for k in ARRAYS:
-            if len(data[k]) != n:
-                raise DatasetError(f"{k} has {len(data[k])} rows, x has {n}", path)
-        if not np.all(np.isfinite(data["x"])):
-            raise DatasetError("x holds NaN or infinite values", path)
-        stats = json.loads(str(data["stats"])) if "stats" in data else {}
-        return Dataset(
-            x=data["x"].astype(float),
-            valid=data["valid"].astype(bool),
-            source=data["source"].astype(str),
-            projector=data["projector"].astype(str),
-            residual_pos_m=data["residual_pos_m"],
-            residual_rot_rad=data["residual_rot_rad"],
-            min_distance_m=data["min_distance_m"],
-            rom_margin_rad=data["rom_margin_rad"],
-            scene=str(data["scene"]),
-            seed=int(data["seed"]),
-            x_lower=data["x_lower"],
-            x_upper=data["x_upper"],
-            stats=stats,
-        )
+            raise DatasetError(f"not a dataset: missing arrays {missing}; {expected}", path)
+        try:
+            n = len(data["x"])
+            if data["x"].ndim != 2 or data["x"].shape[1] != 10:
+                raise DatasetError(f"x has shape {data['x'].shape}, expected (N, 10)", path)
+            for k in ARRAYS:
+                if len(data[k]) != n:
+                    raise DatasetError(f"{k} has {len(data[k])} rows, x has {n}", path)
+            if not np.all(np.isfinite(data["x"])):
+                raise DatasetError("x holds NaN or infinite values", path)
+            stats = json.loads(str(data["stats"])) if "stats" in data else {}
+            return Dataset(
+                x=data["x"].astype(float),
+                valid=data["valid"].astype(bool),
+                source=data["source"].astype(str),
+                projector=data["projector"].astype(str),
+                residual_pos_m=data["residual_pos_m"],
+                residual_rot_rad=data["residual_rot_rad"],
+                min_distance_m=data["min_distance_m"],
+                rom_margin_rad=data["rom_margin_rad"],
+                scene=str(data["scene"]),
+                seed=int(data["seed"]),
+                x_lower=data["x_lower"],
+                x_upper=data["x_upper"],
+                stats=stats,
+            )
+        except (TypeError, ValueError) as exc:  # arrays of the wrong kind or shape
+            raise DatasetError(
+                f"not a dataset: its arrays are of the wrong kind ({exc})", path
+            ) from exc
 
     @staticmethod
     def concatenate(parts: list[Dataset]) -> Dataset:
@@ -202,33 +246,40 @@ class _Chunk:
     hard_sigma_rad: float
 
 
-_worker_system: CoupledSystem | None = None
+_worker: tuple[CoupledSystem, BatchedValidity] | None = None
 
 
 def _init_worker(scene: Scene) -> None:
-    global _worker_system
-    _worker_system = CoupledSystem(scene)
+    global _worker
+    system = CoupledSystem(scene)
+    _worker = (system, BatchedValidity(system))
 
 
-def label_states(system: CoupledSystem, xs: np.ndarray) -> dict[str, np.ndarray]:
+def label_states(
+    system: CoupledSystem, xs: np.ndarray, batched: BatchedValidity | None = None
+) -> dict[str, np.ndarray]:
     """The analytical label and continuous labels of states ``xs`` (N, 10), keyed by the
     `Dataset` field they fill (``rom_margin_rad``: smallest distance of an arm joint to the edge
-    of its range, negative outside)."""
+    of its range, negative outside). ``batched``: the system's `BatchedValidity`, if built."""
     xs = np.asarray(xs, dtype=float).reshape(-1, 10)
+    batched = BatchedValidity(system) if batched is None else batched
     errors = [system.constraint.error(x) for x in xs]
     lo, hi = system.model.x_lower[6:], system.model.x_upper[6:]
     return {
-        "valid": np.array([bool(system.validity.is_valid(x).valid) for x in xs], dtype=bool),
+        "valid": batched.check(xs).valid,
         "residual_pos_m": np.array([e.pos_m for e in errors], dtype=float),
         "residual_rot_rad": np.array([e.rot_rad for e in errors], dtype=float),
-        "min_distance_m": np.array([system.model.min_distance(x)[0] for x in xs], dtype=float),
+        "min_distance_m": batched.min_distance(xs),
         "rom_margin_rad": np.minimum(xs[:, 6:] - lo, hi - xs[:, 6:]).min(axis=1),
     }
 
 
-def _run_chunk(chunk: _Chunk, system: CoupledSystem | None = None) -> dict[str, Any]:
-    system = system if system is not None else _worker_system
-    assert system is not None
+def _run_chunk(
+    chunk: _Chunk, worker: tuple[CoupledSystem, BatchedValidity] | None = None
+) -> dict[str, Any]:
+    worker = worker if worker is not None else _worker
+    assert worker is not None
+    system, batched = worker
     rng = np.random.default_rng(chunk.seed)
     m = system.model
     rest = system.rest_state()
@@ -285,7 +336,7 @@ def _run_chunk(chunk: _Chunk, system: CoupledSystem | None = None) -> dict[str, 
         "x": xs,
         "source": np.array([r[1] for r in rows]),
         "projector": np.array([r[2] for r in rows]),
-        **label_states(system, xs),
+        **label_states(system, xs, batched),
         "stats": stats,
     }
 
@@ -318,19 +369,21 @@ def generate_dataset(
             )
         )
     ]
-    bar = tqdm(total=len(chunks), desc=f"dataset {scene.name}", unit="chunk", disable=not progress)
+    total = config.positives + config.negatives
+    bar = tqdm(total=total, desc=f"dataset {scene.name}", unit="state", disable=not progress)
     results = []
     if config.workers == 1:
         system = CoupledSystem(scene)
+        worker = (system, BatchedValidity(system))
         for c in chunks:
-            results.append(_run_chunk(c, system))
-            bar.update()
+            results.append(_run_chunk(c, worker))
+            bar.update(len(results[-1]["x"]))
     else:
         ctx = mp.get_context("fork")
         with ctx.Pool(config.workers, initializer=_init_worker, initargs=(scene,)) as pool:
             for res in pool.imap(_run_chunk, chunks):
                 results.append(res)
-                bar.update()
+                bar.update(len(res["x"]))
     bar.close()
     results.sort(key=lambda r: r["index"])
     stats: dict[str, Any] = {

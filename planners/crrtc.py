@@ -11,7 +11,11 @@ Steering (``steer``, the planner's space in `planners.plan`):
   edge.
 - ``joint``: the paper's scheme: interpolate the robot's joints toward the target and project each
   waypoint with the chosen projector (seeded with the previous waypoint), stopping when a waypoint
-  fails projection or validity or stops making progress.
+  fails projection or validity or stops making progress. It needs a projector that moves the arm
+  (``dls``, ``handshake``): the ``analytic`` one holds the arm and undoes every robot step.
+
+Steering also stops at the search's time limit, so that the search ends within one projection of
+it (a connection toward a far target can otherwise run for seconds of short projected steps).
 
 Sampling (``sampler``): ``human`` draws ``q_H`` uniformly in the range of motion; ``robot`` (the
 paper's) draws ``q_R`` uniformly in the robot's limits and projects it.
@@ -27,7 +31,7 @@ import numpy as np
 
 from planners.checker_mode import CHECKER_MODES, StateChecker, checker_mode
 from planners.result import SearchResult
-from toolkit import CoupledSystem, UnknownNameError
+from toolkit import ArgumentError, CoupledSystem, UnknownNameError
 from toolkit.projectors import AnalyticProjector, Projector
 from toolkit.validity import MemoizedValidity, ValidityChecker
 
@@ -128,6 +132,10 @@ class CRRTConnect:
         validity: The query's validity checker (a `MemoizedValidity` lets certification reuse it).
         checker: The learned checker of ``options.checker_mode``.
         allow_wrap: Whether a path may end at a goal whose robot angles differ by whole turns.
+
+    Raises:
+        UnknownNameError: an unknown steering.
+        ArgumentError: ``joint`` steering with the ``analytic`` projector (it cannot move).
     """
 
     def __init__(
@@ -143,6 +151,14 @@ class CRRTConnect:
     ) -> None:
         if steer not in STEER_NAMES:
             raise UnknownNameError("steering", steer, STEER_NAMES)
+        if steer == "joint" and projector.name == "analytic":
+            raise ArgumentError(
+                "projector",
+                "'analytic' cannot steer in the 'joint' space: it keeps the arm still and solves "
+                "the robot again, which undoes each joint step, so the search never grows; use "
+                "projector 'dls' or 'handshake' with space 'joint', or space 'chart' (the "
+                "default) with 'analytic'",
+            )
         self.system = system
         self.steer = steer
         self.validity = system.validity if validity is None else validity
@@ -157,6 +173,10 @@ class CRRTConnect:
         self._upper = system.model.x_upper
         self.projection_calls = 0
         self.projection_successes = 0
+        self._t_end = math.inf  # `time.perf_counter` value at which steering stops
+
+    def _out_of_time(self) -> bool:
+        return time.perf_counter() >= self._t_end
 
     # -- waypoint generation ------------------------------------------------------------------
     def valid(self, x: np.ndarray) -> bool:
@@ -194,7 +214,7 @@ class CRRTConnect:
         t = 0.0
         out: list[np.ndarray] = []
         cur = start
-        while t < t_end:
+        while t < t_end and not self._out_of_time():
             t_try = min(t + dt, t_end)
             q_H = target[6:].copy() if t_try == 1.0 else start[6:] + d * t_try
             self.projection_calls += 1
@@ -240,7 +260,7 @@ class CRRTConnect:
         out: list[np.ndarray] = []
         cur = start
         travelled = 0.0
-        while travelled < max_dist:
+        while travelled < max_dist and not self._out_of_time():
             if np.abs(target - cur).max() <= h:
                 if np.abs(target - cur).max() > 0.0 and self.valid(target):
                     out.append(target.copy())
@@ -315,7 +335,7 @@ class CRRTConnect:
         Several goals (the same arm configuration held on different robot branches) root one
         goal tree; the path ends at whichever the search reaches.
         """
-        t_end = time.perf_counter() + time_limit_s
+        t_end = self._t_end = time.perf_counter() + time_limit_s
         self.projection_calls = self.projection_successes = 0
         self.mode.stats = {}
         key = slice(6, 10) if self.steer == "chart" else slice(0, 6)

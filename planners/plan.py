@@ -14,6 +14,24 @@ from toolkit.robot_ik import branch_flags
 from toolkit.validity import MemoizedValidity
 
 GOAL_MODES: tuple[str, ...] = ("arm", "state")
+# validity and projection failure reasons in words, for messages
+INVALID_WORDS: dict[str, str] = {
+    "robot_limits": "a robot joint is outside its limits",
+    "human_rom": "an arm joint is outside the person's range of motion",
+    "contact_residual": "the gripper does not hold the arm at the grasp",
+    "collision": "two bodies collide",
+}
+PROJECTION_WORDS: dict[str, str] = {
+    "unreachable": "the robot cannot reach the grasp",
+    "robot_limits": "the robot reaches the grasp only outside its joint limits",
+    "not_converged": "its iterations did not converge",
+}
+POSTURE_PARTS: tuple[str, ...] = ("shoulder", "elbow", "wrist")  # `branch_flags` order
+SINGULAR = (
+    "a path that bends one of them the other way passes through a singular posture (the arm "
+    "stretched straight, the wrist centre above the base axis, or two wrist axes lined up), where "
+    "the robot cannot follow the arm"
+)
 
 
 def prepare_state(system: CoupledSystem, x: object, name: str, projector_name: str) -> np.ndarray:
@@ -29,15 +47,61 @@ def prepare_state(system: CoupledSystem, x: object, name: str, projector_name: s
         r = system.projector(projector_name).project(arr)
         if not r.success:
             raise ProjectionError(
-                f"{name} is off the contact manifold ({v.detail}) and the {projector_name} "
-                f"projector cannot bring it back ({r.reason})",
+                f"{name}: the gripper does not hold the arm at the grasp (contact error "
+                f"{v.detail}) and the {projector_name} projector cannot correct it: "
+                f"{PROJECTION_WORDS.get(r.reason, r.reason)} ({r.reason})",
                 r.reason,
             )
         arr = r.x
         v = system.validity.is_valid(arr)
     if not v.valid:
-        raise StateError(f"invalid: {v.reason} ({v.detail})", name)
+        raise StateError(f"invalid: {INVALID_WORDS.get(v.reason, v.reason)} ({v.detail})", name)
     return arr
+
+
+def _bent_otherwise(a: np.ndarray, b: np.ndarray) -> str:
+    """The robot's joints bent the other way at state ``b`` than at ``a``, in words."""
+    parts = [
+        n
+        for n, fa, fb in zip(POSTURE_PARTS, branch_flags(a[:6]), branch_flags(b[:6]), strict=True)
+        if fa != fb
+    ]
+    return " and ".join(parts) + (" is" if len(parts) == 1 else " are")
+
+
+def unreachable_goal_reason(
+    system: CoupledSystem, start: np.ndarray, goal: np.ndarray, given: np.ndarray, goal_mode: str
+) -> str:
+    """Why `goal_alternatives` found no goal the search can reach, in plain words.
+
+    ``given`` is the goal as asked for, ``goal`` the valid state it became (projected onto the
+    manifold if it was off it).
+    """
+    if goal_mode == "state":
+        moved = given.shape == goal.shape and np.abs(given - goal).max() > 1e-9
+        solved = (
+            "the goal's robot joints did not hold the arm at the grasp, so the robot was solved "
+            "for the goal's arm angles, nearest the given joints; "
+            if moved
+            else ""
+        )
+        return (
+            f"{solved}at that goal the robot's {_bent_otherwise(start, goal)} bent the other way "
+            f"than at the start, and {SINGULAR}. Give a goal whose robot posture matches the "
+            "start's, or use goal mode 'arm' (the default) to reach the goal's arm angles in the "
+            "start's posture"
+        )
+    T = system.model.transform_grasp_human_to_world(goal).homogeneous
+    q_R = system.ik.same_branch(T, start[:6])
+    if q_R is None:
+        why = "in that posture it cannot reach the grasp within its joint limits"
+    else:
+        v = system.validity.is_valid(np.concatenate([q_R, goal[6:]]))
+        why = f"in that posture {INVALID_WORDS.get(v.reason, v.reason)} ({v.detail})"
+    return (
+        "the robot cannot hold the goal's arm angles with its shoulder, elbow and wrist bent as "
+        f"at the start: {why}; {SINGULAR}"
+    )
 
 
 def goal_alternatives(
@@ -127,17 +191,10 @@ def plan(
     goals = goal_alternatives(system, x0, x1, goal_mode)
     memo = MemoizedValidity(system.validity)
     if not goals:
-        reason = (
-            "the goal is on another inverse-kinematics branch than the start: reaching it "
-            "needs a path through a robot singularity"
-        )
-        if goal_mode == "arm":
-            reason = (
-                "the robot cannot hold the goal's arm pose on the start's inverse-kinematics "
-                "branch without collision or leaving its limits"
-            )
+        given = np.asarray(goal, dtype=float)
+        reason = unreachable_goal_reason(system, x0, x1, given, goal_mode)
         search = SearchResult(False, np.empty((0, 10)), reason, (), 0, 0, 0)
-        return finish(system, search, time.perf_counter(), planner, space, projector, seed)
+        return finish(system, search, t0, planner, space, projector, seed)
     query = SearchQuery(
         system,
         x0,

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from planners.timing import Trajectory
 from toolkit import JOINT_NAMES, CoupledSystem
 from toolkit.projectors import Projector
 from toolkit.validity import MemoizedValidity, ValidityChecker
@@ -135,6 +136,7 @@ class PlanResult:
         planner, space, projector: What planned.
         scene, seed: The query's scene name and random seed.
         stats: Further planner-specific diagnostics.
+        trajectory: The path timed by `planners.timing.time_parameterize`, or None.
     """
 
     success: bool
@@ -152,6 +154,7 @@ class PlanResult:
     scene: str
     seed: int
     stats: dict[str, Any] = field(default_factory=dict)
+    trajectory: Trajectory | None = None
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-serialisable dict with the CLI's fields."""
@@ -177,4 +180,5 @@ class PlanResult:
             "joint_names": list(JOINT_NAMES),
             "path": [[float(v) for v in x] for x in self.path],
             "stats": self.stats,
+            "trajectory": None if self.trajectory is None else self.trajectory.to_json(),
         }

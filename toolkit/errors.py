@@ -90,3 +90,19 @@ class DatasetError(ToolkitError):
     def __init__(self, message: str, path: str = "") -> None:
         self.path = path
         super().__init__(f"{path}: {message}" if path else message)
+
+
+class OutputPathError(ToolkitError):
+    """An output file cannot be written: its directory is missing, it is a directory, or it is
+    not writable.
+
+    Attributes:
+        path: The file asked for.
+        flag: The option that named it (``"-o"``, ``"--roc"``), or ``""``.
+    """
+
+    def __init__(self, message: str, path: str = "", flag: str = "") -> None:
+        self.path = path
+        self.flag = flag
+        prefix = f"{flag} {path}" if flag else path
+        super().__init__(f"{prefix}: {message}" if prefix else message)

@@ -10,7 +10,10 @@ obstacles (body and furniture).
 from __future__ import annotations
 
 import importlib.metadata
+import os
+import shutil
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache, cached_property
 from pathlib import Path
@@ -21,7 +24,7 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from toolkit.errors import SceneError, StateError
+from toolkit.errors import OutputPathError, SceneError, StateError
 from toolkit.human_arm import (
     GRASP_HUMAN_FRAME,
     HUMAN_FOREARM_LINK,
@@ -95,7 +98,25 @@ def robot_resources(urdf: str, srdf: str) -> RobotResources:
     """Locate the robot URDF and SRDF of a scene through the installed package."""
     urdf_path, package_dir = _locate(urdf, "robot.urdf")
     srdf_path, _ = _locate(srdf, "robot.srdf")
+    for path, key in ((urdf_path, "robot.urdf"), (srdf_path, "robot.srdf")):
+        _check_robot_xml(path, key)
     return RobotResources(urdf_path, srdf_path, package_dir)
+
+
+def _check_robot_xml(path: Path, key: str) -> None:
+    """Raise `SceneError` naming ``path`` unless it is an XML file whose root is ``<robot>`` (a
+    truncated or garbled URDF or SRDF, instead of a parser's message without the file)."""
+    kind = key.rsplit(".", 1)[-1].upper()
+    try:
+        root = ET.parse(path).getroot()
+    except OSError as exc:
+        raise SceneError(f"{path}: cannot read the {kind}: {exc.strerror or exc}", key=key) from exc
+    except ET.ParseError as exc:
+        raise SceneError(
+            f"{path}: not a readable {kind}: truncated or garbled XML ({exc})", key=key
+        ) from exc
+    if root.tag != "robot":
+        raise SceneError(f"{path}: not a {kind}: its root element is <{root.tag}>", key=key)
 
 
 def _obstacle_collision_xml(o: Obstacle) -> str:
@@ -118,13 +139,14 @@ def obstacle_link(o: Obstacle) -> str:
     return f"obstacle_{o.name}"
 
 
-def system_urdf(scene: Scene, absolute_mesh_paths: bool = False) -> str:
+def system_urdf(scene: Scene, mesh_filename: Callable[[Path], str] | None = None) -> str:
     """URDF text of the whole system: UR5 + gripper + arm + obstacles, in the scene's world frame.
 
     Args:
         scene: The scene to place.
-        absolute_mesh_paths: Replace ``package://`` mesh URIs by absolute paths on this machine, so
-            that the file loads without package directories.
+        mesh_filename: Called with the path on this machine of each of the robot's meshes, returns
+            the filename to write for it. None keeps the robot URDF's own filenames
+            (``package://`` URIs, resolved with `RobotResources.package_dir`).
     """
     res = robot_resources(scene.robot.urdf, scene.robot.srdf)
     robot = ET.parse(res.urdf_path).getroot()
@@ -139,11 +161,13 @@ def system_urdf(scene: Scene, absolute_mesh_paths: bool = False) -> str:
             or el.tag not in ("link", "joint")
         ):
             robot.remove(el)
-    if absolute_mesh_paths:
+    if mesh_filename is not None:
         for mesh in robot.iter("mesh"):
             fn = mesh.get("filename", "")
-            if fn.startswith("package://"):
-                mesh.set("filename", str(res.package_dir / fn[len("package://") :]))
+            for scheme, root in (("package://", res.package_dir), ("file://", Path("/"))):
+                if fn.startswith(scheme):
+                    fn = str(root / fn[len(scheme) :])
+            mesh.set("filename", mesh_filename(res.urdf_path.parent / fn))  # relative: to the URDF
     robot_xml = [ET.tostring(el, encoding="unicode") for el in robot]
     g = scene.robot
     cyl_len = g.gripper_length_m - scene.human.forearm_radius_m - GRIPPER_CLEARANCE_M
@@ -184,10 +208,52 @@ def system_urdf(scene: Scene, absolute_mesh_paths: bool = False) -> str:
     return f'<?xml version="1.0"?>\n<robot name={name}>\n  {body}\n</robot>\n'
 
 
-def export_urdf(scene: Scene, path: str | Path) -> Path:
-    """Write the system URDF (absolute mesh paths) to ``path`` and return the path."""
+def export_urdf(scene: Scene, path: str | Path, mesh_dir: str | Path | None = None) -> Path:
+    """Write the system URDF to ``path`` and return the path.
+
+    Args:
+        scene: The scene to place.
+        path: The URDF file to write.
+        mesh_dir: None: the robot's meshes are named by absolute paths on this machine. Else they
+            are copied into ``mesh_dir`` (at their paths under the robot's package directory) and
+            named by paths relative to the URDF's directory, so that the URDF and ``mesh_dir``
+            can move together to another machine. Relative mesh paths resolve against the URDF's
+            directory in MuJoCo and against ``package_dirs`` in Pinocchio (pass that directory).
+
+    Raises:
+        OutputPathError: ``mesh_dir`` is a file, its parent directory is missing, or a mesh
+            cannot be written there.
+        SceneError: a mesh the robot URDF names is missing.
+    """
     path = Path(path)
-    path.write_text(system_urdf(scene, absolute_mesh_paths=True), encoding="utf-8")
+    if mesh_dir is None:
+        path.write_text(system_urdf(scene, lambda src: str(src.resolve())), encoding="utf-8")
+        return path
+    res = robot_resources(scene.robot.urdf, scene.robot.srdf)
+    out = Path(mesh_dir)
+    if out.exists() and not out.is_dir():
+        raise OutputPathError("is a file, expected a directory", str(out), "--mesh-dir")
+    if not out.parent.is_dir():
+        raise OutputPathError(f"directory {out.parent} does not exist", str(out), "--mesh-dir")
+    base = path.resolve().parent
+
+    def copy(src: Path) -> str:
+        src = src.resolve()
+        if not src.is_file():
+            raise SceneError(f"mesh {src} does not exist", key="robot.urdf")
+        pkg = res.package_dir.resolve()
+        rel = src.relative_to(pkg) if src.is_relative_to(pkg) else src.name
+        dst = out / rel
+        try:
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src, dst)
+        except OSError as exc:
+            raise OutputPathError(
+                f"cannot write {dst}: {exc.strerror}", str(out), "--mesh-dir"
+            ) from exc
+        return Path(os.path.relpath(dst.resolve(), base)).as_posix()
+
+    path.write_text(system_urdf(scene, copy), encoding="utf-8")
     return path
 
 

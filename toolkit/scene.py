@@ -19,6 +19,15 @@ import numpy as np
 import pinocchio as pin
 
 from toolkit.errors import SceneError, UnknownNameError
+from toolkit.execution_spec import (
+    READERS,
+    SECTIONS,
+    DisturbanceSpec,
+    ExecutionSpec,
+    PhysicsSpec,
+    TimingSpec,
+)
+from toolkit.file_kind import HEAD_BYTES, file_kind
 
 HUMAN_JOINTS: tuple[str, ...] = (
     "shoulder_flexion",
@@ -172,6 +181,10 @@ class Scene:
     obstacles: tuple[Obstacle, ...]
     tolerances: Tolerances
     source: str
+    timing: TimingSpec | None = None
+    physics: PhysicsSpec | None = None
+    disturbances: DisturbanceSpec | None = None
+    execution: ExecutionSpec | None = None
 
     def obstacle(self, name: str) -> Obstacle:
         """The obstacle called ``name``."""
@@ -403,7 +416,7 @@ def parse_scene(text: str, source: str = "<string>") -> Scene:
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"not valid TOML: {exc}", source=source) from exc
     root = _Table(data, "", source).expect(
-        "name", "description", "robot", "human", "grasp", "obstacles", "tolerances"
+        "name", "description", "robot", "human", "grasp", "obstacles", "tolerances", *SECTIONS
     )
     name = root.string("name")
     description = root.string("description", default="")
@@ -427,8 +440,9 @@ def parse_scene(text: str, source: str = "<string>") -> Scene:
     if len(set(names)) != len(names):
         raise SceneError(f"obstacle names are not unique: {names}", key="obstacles", source=source)
     tolerances = _read_tolerances(root.table("tolerances"))
+    optional = {k: READERS[k](root.table(k)) for k in SECTIONS if root.has(k)}
     root.done()
-    return Scene(name, description, robot, human, grasp, obstacles, tolerances, source)
+    return Scene(name, description, robot, human, grasp, obstacles, tolerances, source, **optional)
 
 
 def builtin_scene_path(name: str) -> Path:
@@ -445,8 +459,22 @@ def load_scene(name_or_path: str | Path) -> Scene:
         path = Path(text_name)
         if path.suffix != ".toml" and not path.exists():
             raise UnknownNameError("scene", text_name, BUILTIN_SCENES)
+    expected = "expected a TOML scene file like urdf/scenes/supine.toml"
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SceneError(f"cannot read scene file: {exc}", source=str(path)) from exc
+        data = path.read_bytes()
+    except FileNotFoundError as exc:
+        raise SceneError("no such scene file", source=str(path)) from exc
+    except IsADirectoryError as exc:
+        raise SceneError(f"is a directory; {expected}", source=str(path)) from exc
+    except OSError as exc:
+        raise SceneError(f"cannot read: {exc.strerror or exc}", source=str(path)) from exc
+    kind = file_kind(data[:HEAD_BYTES])
+    if not kind.endswith("text"):
+        raise SceneError(f"not a scene file: it is {kind}; {expected}", source=str(path))
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise SceneError(
+            f"not a scene file: byte {exc.start} is not UTF-8 text; {expected}", source=str(path)
+        ) from exc
     return parse_scene(text, source=str(path))

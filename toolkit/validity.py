@@ -1,4 +1,9 @@
-"""State validity: robot limits, range of motion, contact residual, collisions, and why."""
+"""State validity: robot limits, range of motion, contact residual, collisions, and why.
+
+A state outside the limits is a reason (``robot_limits``, ``human_rom``), not an error; a state of
+the wrong shape or with NaN or infinite values raises `StateError` (see
+`toolkit.constraint.finite_state`).
+"""
 
 from __future__ import annotations
 
@@ -6,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from toolkit.constraint import ContactConstraint
+from toolkit.constraint import ContactConstraint, finite_state
 from toolkit.model import JOINT_NAMES, CoupledModel
 from toolkit.scene import Tolerances
 
@@ -45,8 +50,11 @@ class ValidityChecker:
         self.constraint = constraint
         self.tolerances = tolerances
 
-    def within_limits(self, x: np.ndarray) -> ValidityResult | None:
+    def within_limits(self, x: object) -> ValidityResult | None:
         """A failing result if a joint is outside its limits, else None."""
+        return self._outside_limits(finite_state(self.model, x))
+
+    def _outside_limits(self, x: np.ndarray) -> ValidityResult | None:
         m = self.model
         bad = np.flatnonzero((x < m.x_lower) | (x > m.x_upper))
         if bad.size == 0:
@@ -59,9 +67,10 @@ class ValidityChecker:
             f"{JOINT_NAMES[i]} = {x[i]:.4f} rad outside [{m.x_lower[i]:.4f}, {m.x_upper[i]:.4f}]",
         )
 
-    def is_valid(self, x: np.ndarray) -> ValidityResult:
-        """Run every test on ``x`` (shape (10,), finite; see `CoupledModel.check_state`)."""
-        limits = self.within_limits(x)
+    def is_valid(self, x: object) -> ValidityResult:
+        """Run every test on ``x``; `StateError` if it is not of shape (10,) or not finite."""
+        x = finite_state(self.model, x)
+        limits = self._outside_limits(x)
         if limits is not None:
             return limits
         err = self.constraint.error(x)
@@ -94,8 +103,9 @@ class MemoizedValidity:
         self._memo: dict[bytes, ValidityResult] = {}
         self.hits = 0
 
-    def is_valid(self, x: np.ndarray) -> ValidityResult:
-        key = np.ascontiguousarray(x, dtype=float).tobytes()
+    def is_valid(self, x: object) -> ValidityResult:
+        """`ValidityChecker.is_valid`, looked up first; `StateError` for a malformed state."""
+        key = finite_state(self.checker.model, x).tobytes()
         found = self._memo.get(key)
         if found is not None:
             self.hits += 1

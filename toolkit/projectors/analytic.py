@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from toolkit.constraint import finite_state
 from toolkit.projectors.base import ProjectionResult, ProjectorBase
 from toolkit.robot_ik import RobotIK
 
@@ -39,8 +40,9 @@ class AnalyticProjector(ProjectorBase):
             return None, "robot_limits"
         return sol.q, ""
 
-    def project(self, x: np.ndarray) -> ProjectionResult:
+    def project(self, x: object) -> ProjectionResult:
         m = self.model
+        x = finite_state(m, x)
         q_H = np.clip(x[6:], m.x_lower[6:], m.x_upper[6:])
         q_R, reason = self.robot_for_arm(q_H, x[:6])
         return self.result(np.concatenate([x[:6] if q_R is None else q_R, q_H]), 1, reason)

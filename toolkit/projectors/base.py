@@ -43,8 +43,9 @@ class Projector(Protocol):
 
     name: str
 
-    def project(self, x: np.ndarray) -> ProjectionResult:
-        """Project ``x``; never raises for an unprojectable state, reports it instead."""
+    def project(self, x: object) -> ProjectionResult:
+        """Project ``x``; never raises for an unprojectable state, reports it instead (a state of
+        the wrong shape or with NaN or infinite values raises `StateError`)."""
         ...
 
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import proxsuite
 
+from toolkit.constraint import finite_state
 from toolkit.projectors.base import ProjectionResult, ProjectorBase
 
 
@@ -39,9 +40,9 @@ class DLSProjector(ProjectorBase):
         self._qp.solve()
         return np.asarray(self._qp.results.x, dtype=float).copy()
 
-    def project(self, x: np.ndarray) -> ProjectionResult:
+    def project(self, x: object) -> ProjectionResult:
         m = self.model
-        cur = np.clip(x, m.x_lower, m.x_upper)
+        cur = np.clip(finite_state(m, x), m.x_lower, m.x_upper)
         for it in range(1, self.max_iterations + 1):
             e, J = self.constraint.residual_and_jacobian(cur)
             pos, rot = float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:]))

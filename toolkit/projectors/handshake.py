@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
+from toolkit.constraint import finite_state
 from toolkit.projectors.base import ProjectionResult, ProjectorBase
 from toolkit.robot_ik import RobotIK
 
@@ -62,9 +63,9 @@ class HandshakeProjector(ProjectorBase):
                 break
         return x[6:].copy()
 
-    def project(self, x: np.ndarray) -> ProjectionResult:
+    def project(self, x: object) -> ProjectionResult:
         m = self.model
-        cur = x.copy()
+        cur = finite_state(m, x).copy()
         cur[6:] = np.clip(cur[6:], m.x_lower[6:], m.x_upper[6:])
         for it in range(1, self.max_outer + 1):
             T_r = m.transform_grasp_robot_to_world(cur)

@@ -1,0 +1,101 @@
+"""``m4c execute``: plan, time, execute in MuJoCo under a disturbance, repair and replan."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+DISTURBANCE_NAMES = ("none", "tremor", "resist", "slip", "tracking")  # toolkit.physics.DISTURBANCES
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scene", default="supine", help="supine, seated, or a scene TOML path")
+    p.add_argument("--seed", type=int, default=0, help="plan, goal and disturbance seed")
+    p.add_argument("--goal-seed", type=int, help="seed of the goal sampler (default: --seed)")
+    p.add_argument("--planner", default="crrtc", help="any planner of m4c plan")
+    p.add_argument("--projector", default="analytic", help="as for m4c plan")
+    p.add_argument("--time-limit", type=float, help="per plan [s] (default: the planner's)")
+    p.add_argument("--checker", help="learned-checker checkpoint: filter mode and repair")
+    p.add_argument(
+        "--disturbance",
+        default="tremor",
+        choices=DISTURBANCE_NAMES,
+        help="what disturbs the execution (magnitudes in the scene's [disturbances])",
+    )
+    p.add_argument(
+        "--disturbance-scale", type=float, default=1.0, help="multiplies the magnitudes (>= 0)"
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout, only")
+    p.add_argument("-o", "--output", help="also write the JSON result to this file")
+    p.add_argument("--view", help="also write an HTML animation of the execution to this file")
+
+
+def _summary(r) -> str:
+    lines = [
+        f"scene {r.scene}  seed {r.seed}  planner {r.planner}  disturbance {r.disturbance}",
+        f"success: {r.success}" + (f"  ({r.reason})" if r.reason else ""),
+        f"executed {r.executed_time_s:.2f} s simulated in {r.wall_time_s:.2f} s wall "
+        f"({r.real_time_factor:.1f}x real time); replans {r.replans}, repairs {r.repairs}",
+        f"planning: initial {r.initial_planning_time_s * 1e3:.0f} ms, "
+        f"total {r.total_planning_time_s * 1e3:.0f} ms",
+        f"grasp: max residual {r.max_contact_pos_error_m:.1e} m, "
+        f"{r.max_contact_rot_error_rad:.1e} rad; peak force {r.peak_grasp_force_n:.0f} N",
+        f"min clearance {r.min_clearance_m * 1e3:.1f} mm; max ROM overshoot "
+        f"{r.max_rom_overshoot_rad:.3f} rad; peak arm speed {r.peak_arm_speed_rad_s:.2f} rad/s; "
+        f"goal error {r.goal_error_m * 1e3:.1f} mm",
+    ]
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    import math
+
+    import numpy as np
+
+    from eval.output import check_output_path, write_atomic
+    from planners.execution import execute
+    from planners.goals import sample_goal
+    from toolkit import ArgumentError, CoupledSystem, load_scene
+
+    if not (math.isfinite(args.disturbance_scale) and args.disturbance_scale >= 0):
+        raise ArgumentError("--disturbance-scale", f"must be >= 0, got {args.disturbance_scale}")
+    for flag, path in (("-o", args.output), ("--view", args.view)):
+        if path:
+            check_output_path(path, flag)
+    system = CoupledSystem(load_scene(args.scene))
+    start = system.rest_state()
+    goal_seed = args.seed if args.goal_seed is None else args.goal_seed
+    goal = sample_goal(system, np.random.default_rng(goal_seed), reference=start)
+    checker = None
+    if args.checker:
+        from learn.checker import LearnedChecker
+
+        checker = LearnedChecker(args.checker, "f1", scene=system.scene.name)
+    result = execute(
+        system,
+        start,
+        goal,
+        planner=args.planner,
+        seed=args.seed,
+        disturbance=args.disturbance,
+        disturbance_scale=args.disturbance_scale,
+        projector=args.projector,
+        time_limit_s=args.time_limit,
+        checker=checker,
+    )
+    out = result.to_json()
+    if args.output:
+        write_atomic(args.output, json.dumps(out), "-o")
+    if args.view:
+        from eval.view import write_view
+
+        write_view(system, result.executed_states, args.view, times_s=result.executed_times_s)
+    if args.json:
+        sys.stdout.write(json.dumps(out) + "\n")
+    else:
+        print(_summary(result))
+        for flag, path in (("result", args.output), ("animation", args.view)):
+            if path:
+                print(f"{flag} written to {path}")
+    return 0 if result.success else 1

@@ -1,0 +1,118 @@
+"""Task success per disturbance: both scenes, ours and MPPI, 50 executed tasks each.
+
+    python -m eval.execute_50 --out results/execute_50
+    m4c eval execute_50 --trials 50 --disturbances none tremor --out results/execute_50
+
+Trial ``i`` of every (scene, planner, disturbance) executes the query of seed ``SEED + i`` (as
+``m4c execute --scene S --seed SEED+i --planner P --disturbance D``). The paper executed under
+one unnamed condition: its task success (Table III for Constraint-RRTConnect with the on-policy
+checker, Table II for MPPI) is set beside our rows with the default disturbance (``tremor``).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from eval.experiment import Context, Experiment, Outcome, main_of
+
+KEYS = ("planner", "scene", "disturbance")
+PLANNERS = ("crrtc", "mppi")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from eval.trials import PLANNER_LABELS
+
+    p.add_argument("--planners", nargs="+", default=list(PLANNERS), choices=list(PLANNER_LABELS))
+    p.add_argument(
+        "--disturbances", nargs="+", help="default: every one (none tremor resist slip tracking)"
+    )
+    p.add_argument(
+        "--checkpoint", action="append", metavar="[SCENE=]PATH", help="for learned-filter"
+    )
+    p.add_argument("--threshold", default="f1", help="checker threshold: f1, recall or a number")
+    p.add_argument("--time-limit", type=float, help="planning time limit [s] (planner default)")
+    p.add_argument(
+        "--mppi-time-limit", type=float, help="MPPI's planning time limit [s] (default 30)"
+    )
+
+
+def run(ctx: Context) -> Outcome:
+    from eval import paper
+    from eval.comparison import (
+        Column,
+        check_disturbances,
+        checkpoints_by_scene,
+        comparison_plots,
+        comparison_table,
+        summarize,
+        time_limit,
+    )
+    from eval.trials import Trial, preload, run_trial
+    from toolkit.physics import DEFAULT_DISTURBANCE, DISTURBANCES
+
+    a = ctx.args
+    disturbances = a.disturbances or list(DISTURBANCES)
+    check_disturbances(disturbances)
+    ckpt = checkpoints_by_scene(a.checkpoint, a.scenes, "learned-filter" in a.planners)
+    trials = [
+        Trial(
+            i,
+            scene,
+            a.seed + i,
+            planner,
+            execute=True,
+            disturbance=d,
+            checker=ckpt.get(scene) if planner == "learned-filter" else None,
+            threshold=a.threshold,
+            time_limit_s=time_limit(a, planner),
+        )
+        for scene in a.scenes
+        for planner in a.planners
+        for d in disturbances
+        for i in range(a.trials)
+    ]
+    preload(execute=True, checker="learned-filter" in a.planners)
+    records = ctx.map(run_trial, trials, desc="execute_50")
+    rows = summarize(records, KEYS)
+
+    def ref(row: dict) -> dict | None:
+        if row["disturbance"] != DEFAULT_DISTURBANCE:
+            return None
+        if row["planner"] == "mppi":
+            return paper.TABLE_II.get(("mppi", row["scene"]))
+        return paper.TABLE_III.get(row["scene"]) if row["planner"] != "atlas-rrtc" else None
+
+    for row in rows:
+        row["paper"] = ref(row)
+    cols = [
+        Column("task success", "task_success", paper_key="task_success"),
+        Column("initial plan success", "initial_plan_success"),
+        Column("initial plan (s)", "initial_planning_time_s"),
+        Column("execution (s)", "executed_time_s", 2),
+        Column("replans", "replans", 2, stat="mean"),
+        Column("repairs", "repairs", 2, stat="mean"),
+        Column("goal error (m)", "goal_error_m", 4),
+        Column("contact pos. error (m)", "max_contact_pos_error_m", 5),
+        Column("peak grasp force (N)", "peak_grasp_force_n", 1, stat="max"),
+        Column("min clearance (m)", "min_clearance_m", 4, stat="min"),
+    ]
+    table = comparison_table(rows, KEYS, cols, ref)
+    table += (
+        f"\n\nThe paper's task success (Table III for Constraint-RRTConnect, Table II for MPPI) "
+        f"stands beside our rows with the default disturbance ({DEFAULT_DISTURBANCE}) only."
+    )
+    plot_fns = comparison_plots(records, rows, KEYS, ref, "task_success", "execution")
+    return Outcome(records, rows, table, plot_fns)
+
+
+EXPERIMENT = Experiment(
+    "execute_50",
+    "Task success per disturbance, both scenes, ours and MPPI, 50 trials each",
+    50,
+    add_arguments,
+    run,
+)
+main = main_of("execute_50")
+
+if __name__ == "__main__":
+    raise SystemExit(main())

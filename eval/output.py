@@ -1,0 +1,41 @@
+"""Output files: checked before any work starts, written atomically (temp file, then rename)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+from toolkit import OutputPathError
+
+
+def check_output_path(path: str | os.PathLike[str], flag: str = "") -> Path:
+    """Fail now, not after the work, if ``path`` cannot be written.
+
+    Raises:
+        OutputPathError: the path is a directory, its directory is missing or not writable.
+    """
+    p = Path(path)
+    if p.is_dir():
+        raise OutputPathError("is a directory, expected a file name", str(p), flag)
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise OutputPathError(f"directory {parent} does not exist", str(p), flag)
+    if not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise OutputPathError("not writable", str(p), flag)
+    return p
+
+
+def write_atomic(path: str | os.PathLike[str], data: str | bytes, flag: str = "") -> Path:
+    """Write ``data`` to a temporary file beside ``path`` and rename it over ``path``, so that an
+    interrupted write leaves the old file (or none), never half of the new one."""
+    p = check_output_path(path, flag)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent or ".")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data.encode("utf-8") if isinstance(data, str) else data)
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return p

@@ -1,0 +1,125 @@
+"""Time parameterisation of a path: toppra, time-optimal under joint speed and acceleration limits.
+
+The limits come from the scene's ``[timing]`` table: the UR5 model's joint speed limits scaled by
+a care factor and one robot acceleration limit, and the arm's comfort speed and acceleration per
+joint. toppra enforces them at its grid points, so they are applied with a small safety factor
+(`LIMIT_MARGIN`) and the sampled trajectory is checked against the full limits.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from toolkit import ArgumentError, CoupledSystem
+from toolkit.execution_spec import require
+
+LIMIT_MARGIN = 0.95  # toppra's limits, as a fraction of the scene's (it enforces them on its grid)
+GRID_POINTS = 200  # toppra's grid along the path (its cost grows linearly with it)
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A timed path, sampled at the scene's sample period (and at its end).
+
+    Attributes:
+        times_s: Sample times (n,) [s], from 0.
+        positions: Joint angles (n, 10) [rad], `JOINT_NAMES` order.
+        velocities: (n, 10) [rad/s].
+        accelerations: (n, 10) [rad/s^2].
+        duration_s: The last sample's time [s].
+    """
+
+    times_s: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    accelerations: np.ndarray
+    duration_s: float
+
+    def sample(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities at ``t_s`` [s], linearly interpolated (held after the end)."""
+        t = min(max(t_s, 0.0), self.duration_s)
+        k = int(np.clip(np.searchsorted(self.times_s, t) - 1, 0, len(self.times_s) - 2))
+        t0, t1 = self.times_s[k], self.times_s[k + 1]
+        w = 0.0 if t1 <= t0 else (t - t0) / (t1 - t0)
+        q = (1 - w) * self.positions[k] + w * self.positions[k + 1]
+        qd = (1 - w) * self.velocities[k] + w * self.velocities[k + 1]
+        return q, qd
+
+    def to_json(self) -> dict[str, Any]:
+        """The arrays as lists, for the plan's and the execution's JSON."""
+        return {
+            "duration_s": self.duration_s,
+            "times_s": self.times_s.tolist(),
+            "positions": self.positions.tolist(),
+            "velocities": self.velocities.tolist(),
+            "accelerations": self.accelerations.tolist(),
+        }
+
+
+def joint_limits(system: CoupledSystem) -> tuple[np.ndarray, np.ndarray]:
+    """Speed (10,) [rad/s] and acceleration (10,) [rad/s^2] limits from the scene and the UR5."""
+    require(system.scene, "timing")
+    t = system.scene.timing
+    robot_speed = np.asarray(system.model.model.velocityLimit)[system.model.v_index[:6]]
+    speed = np.concatenate([robot_speed * t.robot_speed_care_factor, t.arm_max_speed_rad_s])
+    accel = np.concatenate([np.full(6, t.robot_max_accel_rad_s2), t.arm_max_accel_rad_s2])
+    return speed, accel
+
+
+def time_parameterize(system: CoupledSystem, path: np.ndarray) -> Trajectory:
+    """Time-optimal trajectory along ``path`` (n, 10) [rad], at rest at both ends.
+
+    Raises:
+        ArgumentError: a path of the wrong shape or with non-finite values.
+        SceneError: the scene has no ``[timing]`` table.
+    """
+    import toppra
+    import toppra.algorithm
+    import toppra.constraint
+
+    path = np.asarray(path, dtype=float)
+    if path.ndim != 2 or path.shape[1] != 10 or len(path) < 1 or not np.all(np.isfinite(path)):
+        raise ArgumentError("path", f"expected a finite (n, 10) array, got shape {path.shape}")
+    speed, accel = joint_limits(system)
+    period = system.scene.timing.sample_period_s
+    keep = np.concatenate([[True], np.abs(np.diff(path, axis=0)).max(axis=1) > 1e-9])
+    way = path[keep]
+    if len(way) < 2:
+        z = np.zeros((1, 10))
+        return Trajectory(np.zeros(1), way[:1].copy(), z, z.copy(), 0.0)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(way, axis=0), axis=1))])
+    spline = toppra.SplineInterpolator(s / s[-1], way, bc_type="clamped")
+    toppra.setup_logging("WARNING")
+    limits = [
+        toppra.constraint.JointVelocityConstraint(np.stack([-speed, speed], 1) * LIMIT_MARGIN),
+        toppra.constraint.JointAccelerationConstraint(np.stack([-accel, accel], 1) * LIMIT_MARGIN),
+    ]
+    grid = np.linspace(0.0, 1.0, GRID_POINTS)
+    algo = toppra.algorithm.TOPPRA(
+        limits, spline, gridpoints=grid, parametrizer="ParametrizeConstAccel"
+    )
+    traj = algo.compute_trajectory(0.0, 0.0)
+    if traj is None:
+        raise ArgumentError("path", "toppra found no feasible time parameterisation")
+    # toppra holds the limits on its grid; between grid points the spline's curvature can push a
+    # sample slightly past them. Slow the whole trajectory uniformly until every sample is within.
+    k = 1.0
+    for _ in range(4):
+        duration = float(traj.duration) * k
+        times = np.append(np.arange(0.0, duration, period), duration)
+        u = times / k
+        velocities = np.asarray(traj(u, 1)) / k
+        accelerations = np.asarray(traj(u, 2)) / k**2
+        ratio = max(
+            float((np.abs(velocities) / speed).max()),
+            float(np.sqrt((np.abs(accelerations) / accel).max())),
+        )
+        if ratio <= 1.0:
+            break
+        k *= ratio * 1.001
+    positions = np.asarray(traj(u))
+    positions[0], positions[-1] = way[0], way[-1]
+    return Trajectory(times, positions, velocities, accelerations, duration)

@@ -1,0 +1,148 @@
+"""The MuJoCo model of a scene: the exported URDF plus the scene's physics data.
+
+One source of truth: the kinematics and collision geometry are `toolkit.system_urdf`'s (the file
+``m4c export-urdf`` writes), compiled by MuJoCo directly (the ``.dae`` visuals dropped; MuJoCo
+reads the STL collision meshes). Added from the scene's ``[physics]`` table:
+
+- arm segment masses, centres of mass and inertias (anthropometric fractions of body mass and
+  segment length; the hand is a point mass on the forearm beyond the wrist);
+- passive stiffness toward the rest pose and damping at each arm joint; the joints' ranges are
+  the range of motion, enforced as MuJoCo joint limits;
+- the grasp, a compliant weld between ``grasp_robot`` and ``grasp_human`` (time constant and
+  damping ratio: a cuff on soft tissue);
+- the robot on joint PD control (a position and a velocity actuator per joint), gravity
+  compensated as the UR5's own controller does.
+
+Contacts are off: the executor checks collisions itself (coal, the planner's own test) at every
+monitor tick, and any collision ends the task as a failure.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from toolkit.execution_spec import require
+from toolkit.human_arm import GRASP_HUMAN_FRAME
+from toolkit.model import GRASP_ROBOT_FRAME, JOINT_NAMES, system_urdf
+from toolkit.scene import Scene
+
+ARM_LINKS: tuple[str, str] = ("human_upper_arm", "human_forearm")
+_COMPILER = '<mujoco><compiler fusestatic="false" discardvisual="true"/></mujoco>'
+
+
+@dataclass(frozen=True)
+class PhysicsModel:
+    """A compiled MuJoCo model and where our state lives in it.
+
+    Attributes:
+        model: The compiled `mujoco.MjModel`.
+        qpos_index: ``qpos`` address of each joint of `JOINT_NAMES` (10,).
+        dof_index: ``qvel`` address of each joint (10,).
+        position_actuators, velocity_actuators: Actuator ids of the robot's 6 joints.
+        weld: Equality id of the grasp weld.
+        arm_mass_kg: Total mass of the arm (upper arm, forearm, hand) [kg].
+    """
+
+    model: mujoco.MjModel
+    qpos_index: np.ndarray
+    dof_index: np.ndarray
+    position_actuators: np.ndarray
+    velocity_actuators: np.ndarray
+    weld: int
+    arm_mass_kg: float
+
+
+def _urdf_for_mujoco(scene: Scene) -> str:
+    text = re.sub(
+        r"<visual>.*?</visual>", "", system_urdf(scene, mesh_filename=str), flags=re.S
+    )
+    i = text.index(">", text.index("<robot")) + 1
+    return text[:i] + _COMPILER + text[i:]
+
+
+def _segment_inertia(
+    mass: float, length: float, r_transverse: float, r_axial: float
+) -> list[float]:
+    """Principal inertias of a segment along its link's z axis [kg m^2]."""
+    it = mass * (r_transverse * length) ** 2
+    return [it, it, mass * (r_axial * length) ** 2]
+
+
+def build_physics_model(scene: Scene) -> PhysicsModel:
+    """Compile the MuJoCo model of ``scene``.
+
+    Raises:
+        SceneError: the scene has no ``[physics]`` table.
+    """
+    require(scene, "physics")
+    p = scene.physics
+    spec = mujoco.MjSpec.from_string(_urdf_for_mujoco(scene))
+    spec.option.timestep = p.timestep_s
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+
+    h = scene.human
+    m_up, m_fore, m_hand = (f * p.body_mass_kg for f in p.segment_mass_fractions)
+    g_up_t, g_up_a, g_fore_t, g_fore_a = p.gyration_fractions
+    upper = spec.body(ARM_LINKS[0])
+    upper.mass = m_up
+    upper.ipos = [0.0, 0.0, -p.upper_arm_com_fraction * h.upper_arm_length_m]
+    upper.fullinertia = [*_segment_inertia(m_up, h.upper_arm_length_m, g_up_t, g_up_a), 0, 0, 0]
+    fore = spec.body(ARM_LINKS[1])
+    z_fore = p.forearm_com_fraction * h.forearm_length_m
+    z_hand = h.forearm_length_m + p.hand_com_from_wrist_m
+    mass = m_fore + m_hand
+    z_com = (m_fore * z_fore + m_hand * z_hand) / mass
+    inertia = _segment_inertia(m_fore, h.forearm_length_m, g_fore_t, g_fore_a)
+    shift = m_fore * (z_fore - z_com) ** 2 + m_hand * (z_hand - z_com) ** 2  # parallel axes
+    fore.mass = mass
+    fore.ipos = [0.0, 0.0, -z_com]
+    fore.fullinertia = [inertia[0] + shift, inertia[1] + shift, inertia[2], 0.0, 0.0, 0.0]
+    for b in spec.bodies:
+        if b.name and not b.name.startswith("human_") and not b.name.startswith("obstacle_"):
+            b.gravcomp = 1.0  # the robot's controller compensates its own weight
+
+    rest = np.asarray(h.rest_rad)
+    for i, name in enumerate(JOINT_NAMES[6:]):
+        j = spec.joint(name)
+        j.stiffness = [p.arm_joint_stiffness_nm_rad[i], 0.0, 0.0]  # linear term only
+        j.springref = float(rest[i])
+        j.damping = [p.arm_joint_damping_nms_rad[i], 0.0, 0.0]
+    for i, name in enumerate(JOINT_NAMES[:6]):
+        spec.joint(name).limited = mujoco.mjtLimited.mjLIMITED_FALSE  # the plan keeps the limits
+        a = spec.add_actuator(name=f"{name}_position", target=name)
+        a.trntype = mujoco.mjtTrn.mjTRN_JOINT
+        a.set_to_position(kp=p.robot_kp_nm_rad[i])
+        v = spec.add_actuator(name=f"{name}_velocity", target=name)
+        v.trntype = mujoco.mjtTrn.mjTRN_JOINT
+        v.set_to_velocity(kv=p.robot_kd_nms_rad[i])
+
+    weld = spec.add_equality(name="grasp")
+    weld.type = mujoco.mjtEq.mjEQ_WELD
+    weld.objtype = mujoco.mjtObj.mjOBJ_BODY
+    weld.name1, weld.name2 = GRASP_ROBOT_FRAME, GRASP_HUMAN_FRAME
+    # MuJoCo's default weld data has anchor (0, 1, 0): zero it, identity relative pose, then the
+    # rotation residual's weight.
+    weld.data = [0.0] * 6 + [1.0, 0.0, 0.0, 0.0] + [p.grasp_torque_scale, 0.0]
+    weld.solref = [p.grasp_time_constant_s, p.grasp_damping_ratio]
+
+    model = spec.compile()
+    joint = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in JOINT_NAMES]
+    act = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in _actuator_names()]
+    return PhysicsModel(
+        model=model,
+        qpos_index=np.array([model.jnt_qposadr[j] for j in joint]),
+        dof_index=np.array([model.jnt_dofadr[j] for j in joint]),
+        position_actuators=np.array(act[0::2]),
+        velocity_actuators=np.array(act[1::2]),
+        weld=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, "grasp"),
+        arm_mass_kg=m_up + m_fore + m_hand,
+    )
+
+
+def _actuator_names() -> list[str]:
+    return [f"{n}_{kind}" for n in JOINT_NAMES[:6] for kind in ("position", "velocity")]
