@@ -51,6 +51,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--negatives", type=int, help="built datasets (default: 5 x positives)")
     p.add_argument("--epochs", type=int, default=100, help="built checkpoints")
     p.add_argument("--onpolicy-plans", type=int, default=50, help="built on-policy checkpoints")
+    p.add_argument(
+        "--onpolicy-features",
+        default="distance",
+        help="built on-policy checkpoints: joints, contact or distance (default)",
+    )
     p.add_argument("--projection-attempts", type=int, help="analytical_50 (default 2000)")
     p.add_argument("--candidates", type=int, help="stress (default 20)")
     p.add_argument("--time-limit", type=float, help="planning time limit [s] of every planner")
@@ -66,6 +71,7 @@ def _build_artefacts(args: argparse.Namespace, art: Path) -> dict[str, Any]:
     """Datasets and checkpoints the options do not give; what was built and how."""
     from eval.onpolicy import retrain
     from eval.output import check_output_path
+    from eval.trials import system_of
     from learn import Dataset, DatasetConfig, TrainConfig, generate_dataset, save_checkpoint, train
     from toolkit import ArgumentError, CoupledSystem
 
@@ -119,12 +125,18 @@ def _build_artefacts(args: argparse.Namespace, art: Path) -> dict[str, Any]:
     if need_onpolicy:
         args.onpolicy_checkpoint = []
         for scene, base in train_sets.items():
-            system = CoupledSystem(scene)
+            system = system_of(scene)
             name = system.scene.name
             path = check_output_path(art / f"{name}_onpolicy.pt", "--out")
             harvested = check_output_path(art / f"{name}_onpolicy.npz", "--out")
             run = retrain(
-                system, base, args.onpolicy_plans, args.epochs, seed=args.seed, progress=progress
+                system,
+                base,
+                args.onpolicy_plans,
+                args.epochs,
+                args.onpolicy_features,
+                seed=args.seed,
+                progress=progress,
             )
             run.harvested.save(harvested)
             save_checkpoint(run.result, path, extra={"on_policy_states": len(run.harvested)})
@@ -134,7 +146,8 @@ def _build_artefacts(args: argparse.Namespace, art: Path) -> dict[str, Any]:
             built["commands"].append(
                 f"python -m eval.onpolicy --scene {shlex.quote(scene)} --base "
                 f"{shlex.quote(built['files'][f'{name}_train'])} --plans {args.onpolicy_plans} "
-                f"--epochs {args.epochs} --seed {args.seed} --data-out {harvested} "
+                f"--epochs {args.epochs} --features {args.onpolicy_features} --seed {args.seed} "
+                f"--data-out {harvested} "
                 f"--checkpoint-out {path}"
             )
     built["sizes"] = {
@@ -142,6 +155,7 @@ def _build_artefacts(args: argparse.Namespace, art: Path) -> dict[str, Any]:
         "negatives": negatives,
         "epochs": args.epochs,
         "onpolicy_plans": args.onpolicy_plans,
+        "onpolicy_features": args.onpolicy_features,
     }
     return built
 

@@ -68,6 +68,8 @@ def run(ctx: Context) -> Outcome:
     a = ctx.args
     if a.projection_attempts < 0:
         raise ArgumentError("--projection-attempts", "must be at least 0")
+    if not a.time_limit > 0:
+        raise ArgumentError("--time-limit", f"must be positive, got {a.time_limit}")
     trials = [
         Trial(i, scene, a.seed + i, "crrtc", time_limit_s=a.time_limit)
         for scene in a.scenes

@@ -2,11 +2,12 @@
 `SUBCOMMANDS` table.
 
 Exit codes: 0 done; 1 a well-formed query that was not solved (its result is printed); 2 an error
-the user can fix (a bad scene, state, name, input file or output path), printed on one line; 130
-interrupted (Ctrl-C), on one line. Every output path is checked before the work starts and
-written atomically (a temporary file, then a rename), so an interrupted run leaves no file
-half-written. A subcommand's arguments are added when it runs or shows its help, so heavy modules
-(torch, the planners) are imported only by the subcommand that needs them.
+the user can fix (a bad scene, state, name, input file or output path), printed on one line; 3 an
+unexpected error (a bug), on one line; 130 interrupted (Ctrl-C), on one line. Every output path
+is checked before the work starts and written atomically (a temporary file, then a rename), so an
+interrupted run leaves no file half-written. A subcommand's arguments are added when it runs or
+shows its help, so heavy modules (torch, the planners) are imported only by the subcommand that
+needs them.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from toolkit import ArgumentError, StateError, ToolkitError, export_urdf, load_s
 
 EXIT_UNSOLVED = 1
 EXIT_USAGE = 2
+EXIT_INTERNAL = 3  # an unexpected exception: a bug, not a failed query
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, as shells report it
 DESCRIPTION = (
     "Manip4Care+: plan the motion of a UR5 robot that holds a person's arm by the forearm, "
@@ -130,7 +132,9 @@ def _nonnegative(text: str) -> float:
 
 
 def _recall_target(text: str) -> float:
-    return _number(text, float, lambda v: 0 < v < 1, "a recall strictly between 0 and 1 (0.98)")
+    return _number(
+        text, float, lambda v: 0 < v < 1, "a recall strictly between 0 and 1, such as 0.98"
+    )
 
 
 def _threshold(text: str) -> str | float:
@@ -227,6 +231,11 @@ def _plan_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--view", metavar="FILE.html", help="also write an offline HTML animation of the path"
     )
+    p.add_argument(
+        "--timed",
+        action="store_true",
+        help="time the path with toppra under the scene's [timing] limits (JSON: trajectory)",
+    )
     p.add_argument("--checker", metavar="CHECKPOINT", help="learned checker (from m4c train)")
     p.add_argument(
         "--checker-mode",
@@ -285,7 +294,7 @@ def _train_arguments(p: argparse.ArgumentParser) -> None:
         "--features",
         default=d.features,
         choices=FEATURES,
-        help="network inputs: joints (the paper), or joints with contact or distance features",
+        help="the network's inputs (learn.model.NetConfig); joints are the paper's",
     )
     p.add_argument(
         "--hidden",
@@ -401,6 +410,8 @@ def _summary(out: dict) -> str:
         )
     else:
         lines.append(f"not solved ({ms:.1f} ms): {out['reason']}")
+    if out.get("trajectory"):
+        lines.append(f"timed (toppra): {out['trajectory']['duration_s']:.2f} s of motion")
     trees = out["tree_sizes"]
     if len(trees) == 2:
         lines.append(f"search trees: {_nodes(trees[0])} from the start, {trees[1]} from the goal")
@@ -498,6 +509,12 @@ def run_plan(args: argparse.Namespace) -> int:
         options=options,
         checker=checker,
     )
+    if args.timed and result.success:
+        import dataclasses
+
+        from planners.timing import time_parameterize
+
+        result = dataclasses.replace(result, trajectory=time_parameterize(system, result.path))
     out = result.to_json()
     mode = str(getattr(options, "checker_mode", "off"))
     out["checker"] = _checker_summary(args, checker, mode, out["stats"])
@@ -505,7 +522,9 @@ def run_plan(args: argparse.Namespace) -> int:
     out["outputs"] = {"json": args.output, "view": view}
     if view:
         title = f"{system.scene.name}: {args.planner}, seed {args.seed}"
-        write_view(system, result.path, view, times_s=None, title=title, flag="--view")
+        traj = result.trajectory
+        states, times = (result.path, None) if traj is None else (traj.positions, traj.times_s)
+        write_view(system, states, view, times_s=times, title=title, flag="--view")
     if args.output:
         write_atomic(args.output, json.dumps(out), "-o")
     if args.json:
@@ -529,7 +548,8 @@ def run_dataset(args: argparse.Namespace) -> int:
 
     from learn.dataset import Dataset, DatasetConfig, generate_dataset
 
-    output = Dataset.file_path(args.output)
+    output = Dataset.file_path(args.output)  # "-o d" writes d.npz; "-o a_directory" is refused
+    _check_outputs(("-o", args.output))
     _check_outputs(("-o", str(output)))
     config = DatasetConfig(positives=args.positives, negatives=args.negatives, workers=args.workers)
     scene = load_scene(args.scene)
@@ -665,12 +685,21 @@ def _run(argv: Sequence[str] | None) -> int:
     except (ToolkitError, ValueError, OSError) as exc:
         print(f"m4c: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except Exception as exc:  # never exit 1 ("not solved") for a bug
+        first = (str(exc).strip().splitlines() or [""])[0]
+        print(
+            f"m4c: internal error (a bug, please report it): {type(exc).__name__}: {first}",
+            file=sys.stderr,
+        )
+        return EXIT_INTERNAL
 
 
 def _close_progress_bars() -> None:
     """End the lines of interrupted tqdm bars, so that the last message starts a line."""
     tqdm = sys.modules.get("tqdm")
     for bar in list(getattr(getattr(tqdm, "tqdm", None), "_instances", ())):
+        if not bar.disable and not hasattr(bar, "last_print_t"):
+            bar.fp.write("\n")  # interrupted while drawing itself: close() would not end it
         bar.close()
 
 

@@ -67,6 +67,11 @@ def run(args: argparse.Namespace) -> int:
     start = system.rest_state()
     goal_seed = args.seed if args.goal_seed is None else args.goal_seed
     goal = sample_goal(system, np.random.default_rng(goal_seed), reference=start)
+    from planners.registry import planner_spec
+
+    spec = planner_spec(args.planner)
+    if args.checker and not spec.uses_checker:
+        raise ArgumentError("--checker", f"{spec.name} cannot use a learned checker")
     checker = None
     if args.checker:
         from learn.checker import LearnedChecker
@@ -82,6 +87,7 @@ def run(args: argparse.Namespace) -> int:
         disturbance_scale=args.disturbance_scale,
         projector=args.projector,
         time_limit_s=args.time_limit,
+        options=spec.options("filter" if checker else "off"),
         checker=checker,
     )
     out = result.to_json()

@@ -60,14 +60,14 @@ class Outcome:
         trials: One JSON-ready record per trial.
         summary: One JSON-ready row per table row.
         table: The body of ``table.md`` (Markdown), the paper's numbers beside ours.
-        plots: File name (``*.png``) -> a function that writes that plot to a path.
+        plots: File name (``*.png``) -> a function that draws that plot (a matplotlib Figure).
         extra: Further top-level sections of ``results.json``.
     """
 
     trials: list[dict[str, Any]]
     summary: list[dict[str, Any]]
     table: str
-    plots: dict[str, Callable[[Path], object]] = field(default_factory=dict)
+    plots: dict[str, Callable[[], Any]] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -173,8 +173,10 @@ def command_line(args: argparse.Namespace) -> str:
         flag = action.option_strings[-1]
         if action.nargs == 0:  # store_true
             words += [flag] if value else []
-        elif isinstance(value, list | tuple):
+        elif isinstance(value, list | tuple) and action.nargs in ("+", "*"):
             words += [flag, *(str(v) for v in value)]
+        elif isinstance(value, list | tuple):  # action="append": the flag once per value
+            words += [w for v in value for w in (flag, str(v))]
         elif value is not None:
             words += [flag, str(value)]
     return shlex.join(words)

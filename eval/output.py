@@ -34,6 +34,9 @@ def write_atomic(path: str | os.PathLike[str], data: str | bytes, flag: str = ""
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data.encode("utf-8") if isinstance(data, str) else data)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 would make every result private
         os.replace(tmp, p)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -230,6 +230,7 @@ def write_report(
             f"Not given on the command line, so built small: {sizes.get('positives')} positives "
             f"and {sizes.get('negatives')} negatives per scene and dataset, {sizes.get('epochs')} "
             f"epochs, {sizes.get('onpolicy_plans')} harvested plans per on-policy checkpoint "
+            f"({sizes.get('onpolicy_features')} features) "
             "(the paper: 5,000 + 25,000 per scene). The same, command by command:",
             "",
             "```bash",

@@ -2,9 +2,9 @@
 
     python -m eval.soak --plans 1000 --out soak.json
 
-Plan ``i`` is on scene ``i % 2`` (supine, then seated): with ``k = i // 2``, its goal is drawn by
-`planners.sample_goal` from seed ``5000 + k`` (supine) or ``6000 + k`` (seated), and the default
-planner (`planners.plan`, planner seed ``k``) plans to it from the scene's rest pose.
+The scenes take turns (by default supine, then seated): the ``k``-th plan on a scene has its goal
+drawn by `planners.sample_goal` from seed ``5000 + k`` (supine) or ``6000 + k`` (seated), and the
+default planner (`planners.plan`, planner seed ``k``) plans to it from the scene's rest pose.
 
 `IndependentCheck` judges every waypoint of every returned (densified) path without the project's
 validity code: plain Pinocchio and coal on the file `toolkit.export_urdf` writes, the tolerances
@@ -34,7 +34,16 @@ import pinocchio as pin
 from tqdm import tqdm
 
 from eval.output import check_output_path, write_atomic
-from toolkit import BUILTIN_SCENES, JOINT_NAMES, SceneError, ToolkitError, export_urdf, load_scene
+from planners import plan, sample_goal
+from toolkit import (
+    BUILTIN_SCENES,
+    JOINT_NAMES,
+    CoupledSystem,
+    SceneError,
+    ToolkitError,
+    export_urdf,
+    load_scene,
+)
 from toolkit.scene import builtin_scene_path
 
 GOAL_SEED_BASE: dict[str, int] = {"supine": 5000, "seated": 6000}
@@ -49,7 +58,7 @@ CHECK_REASONS: tuple[str, ...] = (
     "obstacle_collision",  # a moving link and the body, the furniture or the robot's mount
 )
 RSS_EVERY = 100  # plans between two peak-RSS readings
-STEP_SLACK_RAD = 1e-9  # the step bound is on rounded joint values
+STEP_SLACK_RAD = 1e-9  # rounding allowed above max_step_rad (the densified steps sit just below)
 
 
 @dataclass(frozen=True)
@@ -210,7 +219,8 @@ class IndependentCheck:
                 found["contact"] = Finding("contact", i, f"{pos:.2e} m, {rot:.2e} rad apart")
             for reason, a, b, d in self._collisions(q):
                 if reason not in found:
-                    found[reason] = Finding(reason, i, f"{a}--{b} at {d * 1e3:.2f} mm")
+                    gap = f"{d * 1e3:.2f} mm apart" if d > 0 else "touching or interpenetrating"
+                    found[reason] = Finding(reason, i, f"{a}--{b} {gap}")
         steps = np.abs(np.diff(p, axis=0)).max(axis=1) if len(p) > 1 else np.zeros(1)
         k = int(np.argmax(steps))
         if steps[k] > tol["max_step_rad"] + STEP_SLACK_RAD:
@@ -257,9 +267,11 @@ class SoakSummary:
         failures_by_reason: Failed paths per `CHECK_REASONS` entry (a path may count under
             several), plus ``error`` for queries that raised.
         unsolved_by_reason: Unsolved queries per planner reason.
+        unsolved: Every unsolved query: scene, seeds and the planner's reason.
         peak_rss_mb: Peak resident memory [MB] after every `RSS_EVERY` plans and at the end.
         failures: Every failed query: scene, seeds and findings.
         elapsed_s: Wall time of the whole run [s].
+        planning_time_s: Median, 95th percentile and largest wall time of a returned plan [s].
         worst: Worst contact disagreement [m, rad] and step [rad] over the returned paths.
     """
 
@@ -269,9 +281,11 @@ class SoakSummary:
     waypoints_checked: int
     failures_by_reason: dict[str, int]
     unsolved_by_reason: dict[str, int]
+    unsolved: list[dict]
     peak_rss_mb: dict[int, float]
     failures: list[dict]
     elapsed_s: float
+    planning_time_s: dict[str, float] = field(default_factory=dict)
     worst: dict[str, float] = field(default_factory=dict)
 
     def to_json(self) -> dict:
@@ -283,15 +297,19 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def run_query(system, check: IndependentCheck, goal_seed: int, seed: int, **plan_kwargs):
+def run_query(
+    system: CoupledSystem,
+    check: IndependentCheck,
+    goal_seed: int,
+    seed: int,
+    time_limit_s: float | None = None,
+) -> PlanRecord:
     """Plan one soak query and judge its path; an exception becomes a failed `PlanRecord`."""
-    from planners import plan, sample_goal
-
     name = system.scene.name
     t0 = time.perf_counter()
     try:
         goal = sample_goal(system, np.random.default_rng(goal_seed))
-        result = plan(system, system.rest_state(), goal, seed=seed, **plan_kwargs)
+        result = plan(system, system.rest_state(), goal, seed=seed, time_limit_s=time_limit_s)
     except Exception as exc:  # a query that raises is a failure to report, not a crash
         return PlanRecord(name, goal_seed, seed, False, f"error: {type(exc).__name__}: {exc}", 0.0)
     elapsed = time.perf_counter() - t0
@@ -307,27 +325,28 @@ def run_soak(
     progress: bool = True,
 ) -> SoakSummary:
     """Run ``plans`` queries over ``scenes`` in turn (see the module docstring) and sum them up."""
-    from toolkit import CoupledSystem
-
     t0 = time.perf_counter()
     systems = {s: CoupledSystem(s) for s in scenes}
     checks = {s: IndependentCheck(s) for s in scenes}
     failures_by_reason: Counter[str] = Counter()
-    unsolved: Counter[str] = Counter()
+    unsolved_by_reason: Counter[str] = Counter()
+    unsolved: list[dict] = []
     rss: dict[int, float] = {}
     failures: list[dict] = []
     solved = waypoints = 0
+    times: list[float] = []
     worst = {"contact_pos_m": 0.0, "contact_rot_rad": 0.0, "step_rad": 0.0}
     bar = tqdm(range(plans), desc="soak", unit="plan", disable=not progress)
     for i in bar:
         scene, k = scenes[i % len(scenes)], i // len(scenes)
-        r = run_query(
-            systems[scene], checks[scene], GOAL_SEED_BASE[scene] + k, k, time_limit_s=time_limit_s
-        )
+        r = run_query(systems[scene], checks[scene], GOAL_SEED_BASE[scene] + k, k, time_limit_s)
         solved += r.solved
+        query = {"scene": r.scene, "goal_seed": r.goal_seed, "seed": r.seed, "reason": r.reason}
         if not r.solved and not r.failed:
-            unsolved[r.reason] += 1
+            unsolved_by_reason[r.reason] += 1
+            unsolved.append(query)
         if r.verdict is not None:
+            times.append(r.planning_time_s)
             waypoints += r.verdict.waypoints
             worst["contact_pos_m"] = max(worst["contact_pos_m"], r.verdict.max_contact_pos_m)
             worst["contact_rot_rad"] = max(worst["contact_rot_rad"], r.verdict.max_contact_rot_rad)
@@ -335,28 +354,26 @@ def run_soak(
         if r.failed:
             findings = r.verdict.findings if r.verdict is not None else ()
             failures_by_reason.update([f.reason for f in findings] or ["error"])
-            failures.append(
-                {
-                    "scene": r.scene,
-                    "goal_seed": r.goal_seed,
-                    "seed": r.seed,
-                    "reason": r.reason,
-                    "findings": [asdict(f) for f in findings],
-                }
-            )
+            failures.append({**query, "findings": [asdict(f) for f in findings]})
         if (i + 1) % RSS_EVERY == 0 or i + 1 == plans:
             rss[i + 1] = round(peak_rss_mb(), 1)
-        bar.set_postfix(solved=solved, failed=len(failures), rss_mb=f"{peak_rss_mb():.0f}")
+        bar.set_postfix(
+            solved=solved, failed=len(failures), rss_mb=f"{peak_rss_mb():.0f}", refresh=False
+        )
     return SoakSummary(
         plans,
         solved,
         len(failures),
         waypoints,
         dict(failures_by_reason),
-        dict(unsolved),
+        dict(unsolved_by_reason),
+        unsolved,
         rss,
         failures,
         time.perf_counter() - t0,
+        {k: float(np.percentile(times, q)) for k, q in (("median", 50), ("p95", 95), ("max", 100))}
+        if times
+        else {},
         worst,
     )
 
@@ -367,6 +384,7 @@ def format_summary(s: SoakSummary) -> str:
         f"{s.plans} plans in {s.elapsed_s:.0f} s: {s.solved} paths returned, "
         f"{s.waypoints_checked} waypoints checked independently, {s.failed} failed",
         "peak RSS: " + ", ".join(f"{mb:.0f} MB at {n} plans" for n, mb in s.peak_rss_mb.items()),
+        "plan time: " + ", ".join(f"{k} {v:.2f} s" for k, v in s.planning_time_s.items()),
         f"worst contact {s.worst['contact_pos_m']:.1e} m, {s.worst['contact_rot_rad']:.1e} rad; "
         f"largest step {s.worst['step_rad']:.4f} rad",
     ]
@@ -385,6 +403,7 @@ def format_summary(s: SoakSummary) -> str:
         ]
     if s.unsolved_by_reason:
         lines.append("unsolved by reason: " + json.dumps(s.unsolved_by_reason))
+        lines += [f"  {u['scene']} goal seed {u['goal_seed']} seed {u['seed']}" for u in s.unsolved]
     return "\n".join(lines)
 
 

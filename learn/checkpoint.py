@@ -13,7 +13,7 @@ from typing import Any
 
 import torch
 
-from learn.model import CheckerNet, NetConfig
+from learn.model import DISTANCE_KINDS, CheckerNet, NetConfig
 from learn.train import TrainConfig, TrainResult
 from toolkit import CheckpointError
 from toolkit.file_kind import HEAD_BYTES, ZIP_ARCHIVE, file_kind
@@ -157,7 +157,7 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         if payload.get("kinematics"):
             structure = json.loads(payload["kinematics"])
             kin = TorchKinematics.from_state_dict(structure, sd, "kinematics.")
-        if config.features == "distance":
+        if config.features in DISTANCE_KINDS:
             dist = TorchDistances.from_state_dict(sd, "distances.")
         net_config = NetConfig(config.hidden, config.dropout, config.features)
         net = CheckerNet(lo.numpy(), hi.numpy(), net_config, kin, dist)

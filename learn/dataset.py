@@ -249,10 +249,10 @@ class _Chunk:
 _worker: tuple[CoupledSystem, BatchedValidity] | None = None
 
 
-def _init_worker(scene: Scene) -> None:
+def _init_worker(worker: tuple[CoupledSystem, BatchedValidity]) -> None:
+    """Hand a forked worker the parent's system and batched test (inherited, not pickled)."""
     global _worker
-    system = CoupledSystem(scene)
-    _worker = (system, BatchedValidity(system))
+    _worker = worker
 
 
 def label_states(
@@ -371,16 +371,16 @@ def generate_dataset(
     ]
     total = config.positives + config.negatives
     bar = tqdm(total=total, desc=f"dataset {scene.name}", unit="state", disable=not progress)
+    system = CoupledSystem(scene)
+    worker = (system, BatchedValidity(system))
     results = []
     if config.workers == 1:
-        system = CoupledSystem(scene)
-        worker = (system, BatchedValidity(system))
         for c in chunks:
             results.append(_run_chunk(c, worker))
             bar.update(len(results[-1]["x"]))
     else:
         ctx = mp.get_context("fork")
-        with ctx.Pool(config.workers, initializer=_init_worker, initargs=(scene,)) as pool:
+        with ctx.Pool(config.workers, initializer=_init_worker, initargs=(worker,)) as pool:
             for res in pool.imap(_run_chunk, chunks):
                 results.append(res)
                 bar.update(len(res["x"]))
@@ -391,12 +391,11 @@ def generate_dataset(
         for p in ("handshake", "analytic")
     }
     stats["config"] = asdict(config)
-    system_bounds = CoupledSystem(scene).model
     return Dataset(
         **{k: np.concatenate([r[k] for r in results]) for k in ARRAYS},
         scene=scene.name,
         seed=seed,
-        x_lower=system_bounds.x_lower.copy(),
-        x_upper=system_bounds.x_upper.copy(),
+        x_lower=system.model.x_lower.copy(),
+        x_upper=system.model.x_upper.copy(),
         stats=stats,
     )

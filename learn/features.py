@@ -1,16 +1,29 @@
 """The checker's scene features: forward kinematics and collision distances, as network inputs.
 
 The geometry itself is computed by the PyTorch backend of `toolkit.geometry`
-(`TorchKinematics`, `TorchDistances`); this module only turns it into features.
+(`TorchKinematics`, `TorchDistances`); this module only turns it into features, and builds the
+`TorchDistances` of the batched validity test's conservative model (`capsule_distances`) for the
+cheap ``capsule`` features.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+import numpy as np
 import torch
 
+from toolkit.geometry.collision_set import ROUND
+from toolkit.geometry.numpy_distances import NumpyDistances
+from toolkit.geometry.torch_distances import KINDS, TorchDistances
 from toolkit.geometry.torch_kinematics import TorchKinematics
 
+if TYPE_CHECKING:
+    from toolkit.model import CoupledModel
+
 CONTACT_FEATURES = 38  # width of `contact_features`
+CAPSULE_PAIRS = 24  # collision pairs the ``capsule`` features measure (`informative_pairs`)
 DISTANCE_SCALES_M: tuple[tuple[float, float], ...] = ((-0.1, 0.3), (-0.03, 0.03), (-0.005, 0.005))
 
 
@@ -50,3 +63,96 @@ def distance_features(distances: torch.Tensor) -> torch.Tensor:
 def distance_feature_count(pairs: int) -> int:
     """Width of `distance_features` for ``pairs`` collision pairs."""
     return len(DISTANCE_SCALES_M) * (pairs + 1)
+
+
+def capsule_distances(distances: NumpyDistances, pairs: Sequence[int]) -> TorchDistances:
+    """The conservative model of `toolkit.batched_validity` over collision pairs ``pairs``, as a
+    `TorchDistances` (its buffers go into checkpoints).
+
+    Moving bodies are their bounding capsules: against each other and against round obstacles
+    the capsules' segment distances, against boxes and cylinders the sphere covers of
+    `NumpyDistances.capsule_spheres` (points with per-point radii) against the exact shape. Every
+    distance is that of `NumpyDistances.pair_distances`, never above coal's.
+    """
+    cs = distances.collision_set
+    spheres: dict[int, list[tuple[np.ndarray, float]]] = {}
+    for body, centres, radius in distances.capsule_spheres():
+        spheres.setdefault(body, []).append((centres, radius))
+    segs: list[tuple[np.ndarray, np.ndarray, int, float]] = []
+    seg_of: dict[int, list[int]] = {}
+    for k, body in enumerate(cs.bodies):
+        if not body.obstacle or body.shape in ROUND:
+            seg_of[k] = list(range(len(segs), len(segs) + len(body.capsules)))
+            segs += [(a, b, body.joint, r) for a, b, r in body.capsules]
+    groups, seg_items = [], {}
+    for column, k in enumerate(pairs):
+        spec = cs.pairs[k]
+        a, b = (
+            (spec.first, spec.second)
+            if cs.bodies[spec.second].obstacle
+            else (spec.second, spec.first)
+        )
+        if not cs.bodies[b].obstacle or cs.bodies[b].shape in ROUND:
+            seg_items[column] = [(i, j) for i in seg_of[a] for j in seg_of[b]]
+            continue
+        points = np.concatenate([c for c, _ in spheres[a]])
+        offset = np.concatenate([np.full(len(c), r) for c, r in spheres[a]])
+        groups.append(
+            (KINDS.index(cs.bodies[b].shape), column, points, offset, cs.bodies[a], cs.bodies[b])
+        )
+    groups.sort(key=lambda g: (g[0], g[1]))
+    width = max((len(g[2]) for g in groups), default=1)
+    w = max((len(v) for v in seg_items.values()), default=1)
+    padded = [v + [v[0]] * (w - len(v)) for v in seg_items.values()]
+    kinds = [g[0] for g in groups]
+    f64, i64 = torch.float64, torch.int64
+
+    def tensor(values: object, dtype: torch.dtype = f64) -> torch.Tensor:
+        return torch.as_tensor(np.array(values), dtype=dtype)
+
+    def pad(a: np.ndarray) -> np.ndarray:  # to ``width`` rows, by repeating the last
+        return np.pad(a, ((0, width - len(a)),) + ((0, 0),) * (a.ndim - 1), "edge")
+
+    return TorchDistances(
+        {
+            "points": tensor(
+                [np.pad(g[2], ((0, width - len(g[2])), (0, 0)), "edge") for g in groups]
+            ).reshape(-1, width, 3),
+            "offset": tensor(
+                [np.pad(g[3], (0, width - len(g[3])), "edge") for g in groups]
+            ).reshape(-1, width),
+            "point_joint": tensor([g[4].joint for g in groups], i64),
+            "body_joint": tensor([g[5].joint for g in groups], i64),
+            "placement": tensor([g[5].placement for g in groups]).reshape(-1, 4, 4),
+            "size": tensor([g[5].size for g in groups]).reshape(-1, 3),
+            "pair": tensor([g[1] for g in groups], i64),
+            "kind_start": tensor([int(np.searchsorted(kinds, k)) for k in range(len(KINDS))], i64),
+            "seg_a": tensor([s[0] for s in segs]).reshape(-1, 3),
+            "seg_b": tensor([s[1] for s in segs]).reshape(-1, 3),
+            "seg_joint": tensor([s[2] for s in segs], i64),
+            "seg_radius": tensor([s[3] for s in segs]),
+            "pair_count": torch.tensor(len(pairs)),
+            "seg_pair": tensor(list(seg_items), i64),
+            "seg_item_a": tensor([[i for i, _ in v] for v in padded], i64).reshape(len(padded), w),
+            "seg_item_b": tensor([[j for _, j in v] for v in padded], i64).reshape(len(padded), w),
+        }
+    )
+
+
+def informative_pairs(
+    distances: NumpyDistances, x: np.ndarray, count: int, near_m: float = 0.05
+) -> list[int]:
+    """The ``count`` collision pairs whose conservative distance is below ``near_m`` in the most
+    states of ``x`` (N, 10) (ties: pair order), in pair order."""
+    near = (distances.pair_distances(x, cutoff_m=near_m) < near_m).mean(axis=0)
+    order = np.argsort(-near, kind="stable")[:count]
+    return sorted(int(k) for k in order)
+
+
+def capsule_features_of(
+    model: CoupledModel, x: np.ndarray, count: int = CAPSULE_PAIRS
+) -> TorchDistances:
+    """The ``capsule`` features' distances for ``model``: its conservative model over the
+    ``count`` pairs most often near contact in states ``x`` (N, 10) (`informative_pairs`)."""
+    distances = NumpyDistances.from_model(model)
+    return capsule_distances(distances, informative_pairs(distances, x, count))

@@ -27,7 +27,8 @@ RESIDUAL_TARGETS: tuple[str, ...] = (
 )
 
 
-FEATURES: tuple[str, ...] = ("contact", "distance", "joints")
+FEATURES: tuple[str, ...] = ("capsule", "contact", "distance", "joints")
+DISTANCE_KINDS: tuple[str, ...] = ("capsule", "distance")  # the features with pair distances
 
 
 @dataclass(frozen=True)
@@ -40,8 +41,10 @@ class NetConfig:
         features: ``joints``: the 10 normalised joint angles (the paper); ``contact``: those plus
             forward-kinematics features of the scene (joint origins, grasp-frame errors; see
             `learn.features.contact_features`); ``distance``: those plus the signed distances of
-            every collision pair at three scales (see `learn.features.distance_features`).
-            ``contact`` and ``distance`` are single-scene checkers.
+            every collision pair at three scales (see `learn.features.distance_features`);
+            ``capsule``: those plus the same scales of the batched validity test's conservative
+            distances of the pairs most often near contact (`learn.features.capsule_distances`:
+            cheaper, and never above coal's). All but ``joints`` are single-scene checkers.
     """
 
     hidden: tuple[int, ...] = (128, 128, 64)
@@ -119,8 +122,10 @@ class CheckerNet(nn.Module):
         super().__init__()
         if (config.features != "joints") != (kinematics is not None):
             raise ValueError("contact and distance features need the scene's kinematics")
-        if (config.features == "distance") != (distances is not None):
-            raise ValueError("distance features need the scene's collision geometry, others none")
+        if (config.features in DISTANCE_KINDS) != (distances is not None):
+            raise ValueError(
+                "distance and capsule features need the scene's collision geometry, others none"
+            )
         self.config = config
         self.normalizer = Normalizer(x_lower, x_upper)
         self.kinematics = kinematics
@@ -160,6 +165,18 @@ class CheckerNet(nn.Module):
     def residuals(self, x: torch.Tensor) -> torch.Tensor:
         """Predicted residuals in their units (see `RESIDUAL_TARGETS`), differentiable."""
         return self.unstandardise(self.regressor(self.inputs(x)))
+
+    def probability(self, x: np.ndarray, batch: int = 8192) -> np.ndarray:
+        """Validity probabilities (N,) of states ``x`` (N, 10) [rad], the classifier alone (the
+        residual head is not evaluated), in evaluation mode."""
+        if self.training:
+            self.eval()
+        probs = []
+        with torch.no_grad():
+            for i in range(0, len(x), batch):
+                z = self.inputs(torch.as_tensor(x[i : i + batch], dtype=torch.float64))
+                probs.append(torch.sigmoid(self.classifier(z).squeeze(-1)).numpy())
+        return np.concatenate(probs).astype(float)
 
     def predict(self, x: np.ndarray, batch: int = 8192) -> tuple[np.ndarray, np.ndarray]:
         """Validity probabilities (N,) and residuals (N, 4) of states ``x`` (N, 10) [rad], in

@@ -19,6 +19,7 @@ from torch import nn
 from tqdm import tqdm
 
 from learn.dataset import Dataset
+from learn.features import capsule_features_of
 from learn.metrics import evaluate, recall_threshold, roc_curve, sweep_f1_threshold
 from learn.model import CheckerNet, NetConfig
 from toolkit import CoupledSystem
@@ -94,9 +95,11 @@ def scene_features(
         raise ValueError(f"{features} features need a single-scene dataset, got {data.scene}")
     model = CoupledSystem(data.scene).model
     kin = TorchKinematics.from_tree(model.tree)
-    dist = (
-        TorchDistances.from_collision_set(model.collision_set) if features == "distance" else None
-    )
+    dist = None
+    if features == "distance":
+        dist = TorchDistances.from_collision_set(model.collision_set)
+    elif features == "capsule":
+        dist = capsule_features_of(model, data.x)
     return kin, dist
 
 

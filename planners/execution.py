@@ -7,17 +7,23 @@ contact residual, range of motion, limits, collisions, the smallest clearance, a
 interaction force (the weld's constraint force). When the state drifts past the scene's
 thresholds (grasp residual, or a robot joint that far from the timed plan) it repairs the start
 (a ``repairer``'s gradient step first, e.g. ``learn.LearnedChecker``, then the analytic
-projector) and replans from there to the goal, the robot holding its position for as long as
-planning takes in simulated time. When a trajectory ends away from the goal it replans as well.
-A replanning budget and a task time limit end it.
+projector) and replans from there to the goal, the robot holding its position meanwhile for the
+scene's ``execution.replan_hold_s`` of simulated time (fixed, so that the same seed gives the
+same record on any machine; planning here takes well under that). When a trajectory ends away
+from the goal it replans as well. A replanning budget and a task time limit end it.
 
 The arm's shoulder has a gimbal singularity at 90 degrees of abduction, where flexion and
 external rotation turn about the same axis: there the arm's coordinates can drift along that axis
 without the grasp noticing, so drift is judged on the robot's joints and the grasp, not on the
 arm's coordinates (which are checked for their range of motion at every tick).
 
-If the first plan fails, planning is tried again with the next seeds (nothing has moved yet), on
-the same replanning budget.
+Plans keep the scene's wider ``execution.planning_collision_margin_m`` from collisions (the
+robot tracks its plan within millimetres, not exactly); where a start is inside that margin, they
+fall back to the scene's own margin. If the first plan fails, planning is tried again with the
+next seeds (nothing has moved yet), on the same replanning budget.
+
+The grasp residual is the simulated one: the pose of ``grasp_human`` in ``grasp_robot``, as
+MuJoCo has the two bodies (the physical gap, not the planning model's reading of the state).
 
 Task success: the grasp point within ``goal_tolerance_m`` of the goal's and the grasp frame's
 orientation within ``goal_tolerance_rad`` of the goal's (with the elbow bent, the forearm's pose
@@ -28,6 +34,7 @@ and the peak grasp force below ``physics.max_grasp_force_n``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -41,7 +48,7 @@ from planners.plan import plan
 from planners.registry import PlannerOptions
 from planners.result import PlanResult
 from planners.timing import Trajectory, time_parameterize
-from toolkit import JOINT_NAMES, ArgumentError, CoupledSystem
+from toolkit import JOINT_NAMES, ArgumentError, CoupledSystem, ProjectionError, StateError
 from toolkit.execution_spec import require
 
 SETTLE_S = 0.3  # after a trajectory ends, before the goal is judged [s]
@@ -158,13 +165,13 @@ class _Record:
         self._next_full = -math.inf
         self._near = np.empty(0, dtype=int)
 
-    def tick(self, t: float, x: np.ndarray) -> tuple[float, float]:
-        """Check ``x`` at time ``t``; returns its grasp residual (m, rad)."""
+    def tick(self, t: float, x: np.ndarray, residual: tuple[float, float]) -> tuple[float, float]:
+        """Check ``x`` at time ``t`` with the simulated grasp ``residual`` (m, rad); returns it."""
         m, tol = self.system.model, self.system.scene.tolerances
         self.states.append(x)
         self.times.append(t)
-        err = self.system.constraint.error(x)
-        self.pos, self.rot = max(self.pos, err.pos_m), max(self.rot, err.rot_rad)
+        pos, rot = residual
+        self.pos, self.rot = max(self.pos, pos), max(self.rot, rot)
         over = np.maximum(m.x_lower - x, x - m.x_upper)
         self.rom = max(self.rom, float(over[6:].max()))
         over[6:] -= self.system.scene.execution.rom_tolerance_rad
@@ -183,9 +190,9 @@ class _Record:
         else:
             d = m.distances(x, self._near) if self._near.size else np.array([math.inf])
         self.clearance = min(self.clearance, float(d.min()))
-        if err.pos_m > tol.contact_pos_m or err.rot_rad > tol.contact_rot_rad:
-            self._violate(t, f"grasp residual {err.pos_m:.2e} m, {err.rot_rad:.2e} rad")
-        return err.pos_m, err.rot_rad
+        if pos > tol.contact_pos_m or rot > tol.contact_rot_rad:
+            self._violate(t, f"grasp residual {pos:.2e} m, {rot:.2e} rad")
+        return pos, rot
 
     def _violate(self, t: float, text: str) -> None:
         if not self.violation:
@@ -245,18 +252,31 @@ def execute(
         repairer = checker
     wall0 = time.perf_counter()
 
+    planning = _planning_system(system)
+
     def make_plan(x: np.ndarray | object, k: int) -> PlanResult:
-        return plan(
-            system,
-            x,
-            goal,
-            planner=planner,
-            projector=projector,
-            time_limit_s=time_limit_s,
-            seed=seed + k,
-            options=options,
-            checker=checker,
-        )
+        t = time.perf_counter()
+        for i, sys_ in enumerate((planning, system)):
+            try:
+                return plan(
+                    sys_,
+                    x,
+                    goal,
+                    planner=planner,
+                    projector=projector,
+                    time_limit_s=time_limit_s,
+                    seed=seed + k,
+                    options=options,
+                    checker=checker,
+                )
+            except (StateError, ProjectionError) as exc:
+                if i == 0 and sys_ is not system:
+                    continue  # inside the wider margin: plan with the scene's own
+                if k == 0:
+                    raise  # the caller's own start or goal is invalid
+                reason = f"cannot plan from here: {exc}"
+                return _failed_plan(system, reason, time.perf_counter() - t)
+        raise AssertionError("unreachable")  # pragma: no cover
 
     first = make_plan(start, 0)
     plans = [first]
@@ -319,13 +339,34 @@ def execute(
     )
 
 
+def _failed_plan(system: CoupledSystem, reason: str, seconds: float) -> PlanResult:
+    nan = math.nan
+    e = np.empty((0, 10))
+    return PlanResult(False, reason, e, seconds, 0, 0, (), nan, nan, "", "", "", "", 0)
+
+
+def _planning_system(system: CoupledSystem) -> CoupledSystem:
+    """The scene with the execution's wider collision margin, for planning (built once)."""
+    cached = getattr(system, "_planning_system", None)
+    if cached is None:
+        tol = system.scene.tolerances
+        margin = max(tol.collision_margin_m, system.scene.execution.planning_collision_margin_m)
+        if margin == tol.collision_margin_m:
+            cached = system
+        else:
+            wider = dataclasses.replace(tol, collision_margin_m=margin)
+            cached = CoupledSystem(dataclasses.replace(system.scene, tolerances=wider))
+        system._planning_system = cached
+    return cached
+
+
 def _physics(system: CoupledSystem):
     """The scene's compiled MuJoCo model, built once per system."""
     from toolkit.physics import build_physics_model
 
     cached = getattr(system, "_physics_model", None)
     if cached is None:
-        cached = build_physics_model(system.scene)
+        cached = build_physics_model(system.scene, system.model.tree)
         system._physics_model = cached
     return cached
 
@@ -336,7 +377,7 @@ def _run(system, sim, rec, first, make_plan, plans, repairer, push, goal_x):
     steps_per_tick = max(1, round(1.0 / (spec.monitor_rate_hz * sim.timestep_s)))
     traj: Trajectory = time_parameterize(system, first.path)
     sim.reset(traj.positions[0])
-    rec.tick(0.0, sim.state())
+    rec.tick(0.0, sim.state(), sim.grasp_residual())
     t0 = 0.0
     repairs = 0
     if push is not None:
@@ -349,10 +390,10 @@ def _run(system, sim, rec, first, make_plan, plans, repairer, push, goal_x):
                 q, qd = traj.sample(sim.time_s - t0)
                 sim.step(q[:6], qd[:6])
                 rec.force = max(rec.force, sim.grasp_force_n())
-            x = sim.state()
-            rec.speed = max(rec.speed, float(np.abs(sim.velocity()[6:]).max()))
-            pos, rot = rec.tick(sim.time_s, x)
             q_plan, _ = traj.sample(sim.time_s - t0)
+            x = sim.state(q_plan)  # the shoulder's angles nearest the plan's
+            rec.speed = max(rec.speed, float(np.abs(sim.velocity()[6:]).max()))
+            pos, rot = rec.tick(sim.time_s, x, sim.grasp_residual())
             dev = float(np.abs(x[:6] - q_plan[:6]).max())
             if pos > spec.drift_contact_pos_m or rot > spec.drift_contact_rot_rad:
                 drifted = f"grasp drift {pos * 1e3:.2f} mm, {rot:.3f} rad"
@@ -376,32 +417,39 @@ def _run(system, sim, rec, first, make_plan, plans, repairer, push, goal_x):
             p = make_plan(_repair(system, x, repairer), len(plans))
             repairs += drifted != "trajectory ended away from the goal"
             plans.append(p)
-            _hold(sim, rec, x[:6], p.planning_time_s, steps_per_tick)
+            _hold(sim, rec, x[:6], spec.replan_hold_s, steps_per_tick)
             if p.success:
                 break
             rec.events.append((sim.time_s, f"replan failed: {p.reason}"))
-        traj = time_parameterize(system, p.path)
+        # from where the robot is (it held x) onto the new path: a short, timed correction
+        traj = time_parameterize(system, np.vstack([x, p.path]))
         t0 = sim.time_s
 
 
 def _repair(system: CoupledSystem, x: np.ndarray, repairer: Repairer | None) -> np.ndarray:
-    """The drifted state moved onto the manifold (the learned repair first), or as it is."""
+    """The drifted state moved onto the manifold: the learned repair, then the analytic
+    projection; if that is not valid or moves the robot more than twice the drift threshold,
+    the analytic projection alone; else as it is."""
     y = np.clip(x, system.model.x_lower, system.model.x_upper)
-    if repairer is not None:
-        y = np.asarray(repairer.repair(y), dtype=float).reshape(-1)
-    r = system.projector("analytic").project(y)
-    return r.x if r.success else y
+    seeds = [y] if repairer is None else [np.asarray(repairer.repair(y), float).reshape(-1), y]
+    project = system.projector("analytic").project
+    near = 2.0 * system.scene.execution.drift_joint_rad  # a repair must not throw the robot
+    for seed in seeds:
+        r = project(seed)
+        if r.success and np.abs(r.x[:6] - y[:6]).max() <= near and system.validity.is_valid(r.x):
+            return r.x
+    return y
 
 
 def _hold(sim, rec: _Record, q_robot: np.ndarray, seconds: float, steps_per_tick: int) -> None:
-    """The robot holds ``q_robot`` while planning takes ``seconds`` of simulated time."""
+    """The robot holds ``q_robot`` for ``seconds`` of simulated time while it replans."""
     ticks = max(1, math.ceil(seconds / (steps_per_tick * sim.timestep_s)))
     zero = np.zeros(6)
     for _ in range(ticks):
         for _ in range(steps_per_tick):
             sim.step(q_robot, zero)
             rec.force = max(rec.force, sim.grasp_force_n())
-        rec.tick(sim.time_s, sim.state())
+        rec.tick(sim.time_s, sim.state(), sim.grasp_residual())
 
 
 def _at_goal(system: CoupledSystem, x: np.ndarray, goal_x: np.ndarray) -> bool:

@@ -6,18 +6,20 @@ rollout costs (`planners.mppi_costs`), one MPPI iteration (`planners.mppi_update
 controls each iteration starts from (`planners.mppi_guide`), the execution of a step
 (`planners.mppi_execution`), and here the loop that drives them.
 
-**The loop.** From the start, toward the goal alternative nearest it (robot angles): every
+**The loop.** From the start, toward the goal alternative nearest it (robot angles), its robot
+angles those the original's initial trajectory ends at (`MPPIPlanner.target`): every
 ``replan_every_steps`` executed steps (the original replanned every 5 s of wall time; a step
-count keeps runs deterministic for a seed), the nominal controls walk the guide path for the
-horizon and ``iterations_per_replan`` MPPI iterations update them. The vector-field follower
-(`planners.vector_field`, the original's parameters) tracks MPPI's nominal rollout (the original
-appended the goal to it; toward a goal the arm cannot follow straight, that pulled the follower
-into commands the clamp cancels). Each executed step commands the follower's robot increment
-through the executor; a step it rejects forces a fresh MPPI iteration. Success, as in the
-original: ``grasp_robot`` within ``goal_tolerance_m`` of the goal's grasp point and every waypoint
-valid; the original then commanded the goal configuration, as ``final_approach`` does here (its
-densified segment must be valid too, else the path ends where the tolerance was met). Failure
-when the time limit is reached.
+count keeps runs deterministic for a seed), the nominal controls follow the guide to the goal at
+the original's waypoint spacing (`planners.mppi_guide`) and ``iterations_per_replan`` MPPI
+iterations update them. The vector-field follower (`planners.vector_field`, the original's
+parameters) tracks MPPI's nominal rollout (the original appended the goal to it; toward a goal the
+arm cannot follow straight, that pulled the follower into commands the clamp cancels). Each
+executed step commands the follower's robot increment as it is (at most its maximum speed, as the
+original executed it) through the executor; a step it rejects forces a fresh MPPI iteration.
+Success, as in the original: ``grasp_robot`` within ``goal_tolerance_m`` of the goal's grasp point
+and every waypoint valid; the original then commanded the goal configuration, as
+``final_approach`` does here (its densified segment must be valid too, else the path ends where the
+tolerance was met). Failure when the time limit is reached.
 """
 
 from __future__ import annotations
@@ -114,10 +116,32 @@ class MPPIPlanner:
     def _grasp_point(self, x: np.ndarray) -> np.ndarray:
         return self.kinematics.grasp_robot_pose(x[None])[1][0]
 
-    def _result(self, ok: bool, path: list[np.ndarray], reason: str, it: int) -> SearchResult:
+    def _result(
+        self, ok: bool, path: list[np.ndarray], reason: str, it: int, steps: int
+    ) -> SearchResult:
         e = self.executor
         arr = np.array(path) if ok else np.empty((0, 10))
-        return SearchResult(ok, arr, reason, (), e.projection_calls, e.projection_successes, it)
+        stats = {"executed_steps": steps, "rejected_steps": self.rejected_steps}
+        return SearchResult(
+            ok, arr, reason, (), e.projection_calls, e.projection_successes, it, stats
+        )
+
+    def target(
+        self, start: np.ndarray, goals: list[np.ndarray], allow_wrap: bool = True
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The goal state MPPI drives to, and the original's initial trajectory to it (n, 10).
+
+        The goal alternative nearest ``start`` (robot angles); with ``allow_wrap``, its robot
+        angles shifted by the whole turns the initial trajectory's closed-form chain makes
+        (`NominalGuide.reference_path`), as the original's robot goal was that chain's end: the
+        same physical robot, reached without turning a wrist the other way round.
+        """
+        goal = min(goals, key=lambda g: float(np.linalg.norm(g[:6] - start[:6])))
+        guide = self.guide.reference_path(start, goal)
+        if allow_wrap and self.executor.validity.is_valid(guide[-1]).valid:
+            return guide[-1], guide
+        guide[-1] = goal
+        return goal, guide
 
     def solve(
         self,
@@ -125,24 +149,25 @@ class MPPIPlanner:
         goals: list[np.ndarray],
         rng: np.random.Generator,
         time_limit_s: float = DEFAULT_TIME_LIMIT_S,
+        allow_wrap: bool = True,
     ) -> SearchResult:
         """Drive from ``start`` toward the goal alternative nearest it (robot angles).
 
         ``goals`` are valid goal states that share the start's inverse-kinematics branch (see
         `planners.goal_alternatives`); they hold the same arm pose, so any of them is reached when
-        the grasp is within the tolerance of its grasp point.
+        the grasp is within the tolerance of its grasp point. With ``allow_wrap`` the robot's
+        goal angles are those the original's initial trajectory ends at (`target`).
         """
         o = self.options
         t_end = time.perf_counter() + time_limit_s
         x = np.array(start, dtype=float)
         if not goals:
             return SearchResult(False, np.empty((0, 10)), "no goal", (), 0, 0, 0)
-        goal = min(goals, key=lambda g: float(np.linalg.norm(g[:6] - x[:6])))
+        goal, guide = self.target(x, goals, allow_wrap)
         branch = branch_flags(x[:6])
         p_goal = self._grasp_point(goal)
         path = [x.copy()]
         it: Iteration | None = None
-        guide = self.guide.reference_path(x, goal)
         steps, iterations, since_replan = 0, 0, o.replan_every_steps
         last_reason = ""
         while True:
@@ -151,7 +176,7 @@ class MPPIPlanner:
                 if o.final_approach and np.abs(goal - x).max() > 0.0:
                     tail, _ = self.executor.segment(x, goal)
                     path.extend(tail or [])
-                return self._result(True, path, "", iterations)
+                return self._result(True, path, "", iterations, steps)
             if time.perf_counter() > t_end:
                 reason = (
                     f"time limit ({time_limit_s:g} s) reached with the grasp {gap:.3f} m from "
@@ -159,12 +184,10 @@ class MPPIPlanner:
                 )
                 if last_reason:
                     reason += f" (last rejected step: {last_reason})"
-                return self._result(False, [], reason, iterations)
+                return self._result(False, [], reason, iterations, steps)
             if since_replan >= o.replan_every_steps:
                 d = float(self.cost.goal_distance(x[None], goal)[0])
-                U = self.guide.controls(
-                    x, guide, o.initial_horizon if it is None else self.guide.horizon(d)
-                )
+                U = self.guide.controls(x, guide, goal)
                 for _ in range(o.iterations_per_replan):
                     it = self.update(x, U, goal, rng)
                     U = it.controls
@@ -175,7 +198,7 @@ class MPPIPlanner:
                         )
                     )
                 assert it is not None
-                guide = np.concatenate([it.nominal, goal[None]])  # the original's next guide
+                guide = it.nominal  # the original's next guide (`NominalGuide.controls`)
                 self.follower.set_trajectory(it.nominal)
                 since_replan = 0
             new, why = self.executor.step(x, self.follower.command(x).dq_R, branch)

@@ -1,15 +1,17 @@
 """`ArmFollowingDynamics`: MPPI's model of the loop ("clamp by human"): the robot moves, the arm
 follows the grasp.
 
-Controls are robot joint increments ``u`` (6,), at most ``control_limit_rad`` per joint and step:
-``q_R <- clip(q_R + u)`` to the robot's limits; the arm follows the grasp: damped-least-squares
-steps of the human IK (`NumpyKinematics.human_ik`, position first with the orientation weighted
-by ``human_ik_orientation_weight_m``, clipped to the range of motion, warm-started at the previous
-``q_H``) toward the robot's ``grasp_robot`` pose; then damped-least-squares steps of the robot
-toward the arm's ``grasp_human`` pose, as the original re-solved the robot after the human (robot
-FK, human IK, human FK, robot IK). A small orientation weight lets the arm match the grasp
+Controls are robot joint increments ``u`` (6,) (the samples' at most ``control_limit_rad`` per
+joint and step): ``q_R <- clip(q_R + u)`` to the robot's limits; the arm follows the grasp:
+damped-least-squares steps of the human IK (`NumpyKinematics.human_ik`, position first with the
+orientation weighted by ``human_ik_orientation_weight_m``, clipped to the range of motion,
+warm-started at the previous ``q_H``) toward the robot's ``grasp_robot`` pose; then
+damped-least-squares steps of the robot toward the arm's ``grasp_human`` pose, as the original
+re-solved the robot after the human (robot FK, human IK, human FK, robot IK; 50 iterations each,
+where the samples here run a few). A small orientation weight lets the arm match the grasp
 position alone and leave the wrist to follow whatever orientation results, so that a robot
-command moves the robot by more than commanded. Batched over any number of states.
+command moves the robot by more than commanded (the original's PyBullet IK weighed a radian as a
+metre). Batched over any number of states.
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ from planners.mppi_options import MPPIOptions
 
 if TYPE_CHECKING:
     from toolkit.geometry import NumpyKinematics
+
+CONVERGED_ROBOT_ITERATIONS = 10  # robot re-solve steps of a converged rollout (the nominal's)
 
 
 class ArmFollowingDynamics:
@@ -92,17 +96,25 @@ class ArmFollowingDynamics:
         o = self.options
         return self(x, u, o.rollout_human_ik_iterations, o.rollout_robot_iterations)[0]
 
-    def rollout(self, x0: np.ndarray, V: np.ndarray) -> tuple[np.ndarray, ...]:
-        """States (K, H, 10) and grasp mismatches (K, H) of control sequences ``V`` (K, H, 6)."""
+    def rollout(
+        self, x0: np.ndarray, V: np.ndarray, converged: bool = False
+    ) -> tuple[np.ndarray, ...]:
+        """States (K, H, 10) and grasp mismatches (K, H) of control sequences ``V`` (K, H, 6).
+
+        Samples run the rollouts' few IK iterations; ``converged`` runs the arm's IK as an
+        executed step does (as the original's clamp always did) and `CONVERGED_ROBOT_ITERATIONS`
+        robot re-solve steps: for the nominal, whose steps are the guide's, not the samples'.
+        """
         o = self.options
         K, H, _ = V.shape
         states = np.empty((K, H, 10))
         e_pos = np.empty((K, H))
         e_rot = np.empty((K, H))
         x = np.repeat(np.asarray(x0, dtype=float)[None], K, axis=0)
+        human, robot, tol = o.rollout_human_ik_iterations, o.rollout_robot_iterations, 0.0
+        if converged:
+            human, robot, tol = o.execute_human_ik_iterations, CONVERGED_ROBOT_ITERATIONS, 1e-10
         for t in range(H):
-            x, e_pos[:, t], e_rot[:, t] = self(
-                x, V[:, t], o.rollout_human_ik_iterations, o.rollout_robot_iterations
-            )
+            x, e_pos[:, t], e_rot[:, t] = self(x, V[:, t], human, robot, step_tol_rad=tol)
             states[:, t] = x
         return states, e_pos, e_rot

@@ -1,7 +1,9 @@
 """`StepExecutor`: MPPI's commands executed for real, every executed waypoint certified.
 
-Each executed step commands a robot increment (clipped to the control limit) through the
-dynamics with a converged human IK, then projects the state exactly (analytic projector by
+Each executed step commands a robot increment through the dynamics with a converged human IK (the
+follower's command as it is, its norm capped by the follower's maximum speed: the original
+executed it so; MPPI's control limit bounds only the sampled controls), then projects the state
+exactly (analytic projector by
 default: keeps ``q_H``, re-solves ``q_R`` in closed form on the nearest branch), densifies the step
 and checks every new waypoint with the full validity test (meshes); a step that fails, or changes
 the robot's IK branch, is not executed.
@@ -53,9 +55,12 @@ class StepExecutor:
         waypoints (the last is the new state) or None and why not.
         """
         o = self.options
-        u = np.clip(dq_R, -o.control_limit_rad, o.control_limit_rad)
         commanded, _, _ = self.dynamics(
-            x[None], u[None], o.execute_human_ik_iterations, 0, step_tol_rad=1e-10
+            x[None],
+            np.asarray(dq_R, dtype=float)[None],
+            o.execute_human_ik_iterations,
+            0,
+            step_tol_rad=1e-10,
         )
         self.projection_calls += 1
         r = self.projector.project(commanded[0])

@@ -19,10 +19,12 @@ class MPPIOptions:
         noise_variance_rad2: Control noise covariance ``sigma^2`` (times identity) [rad^2].
         temperature: ``lambda`` of the sample weights [cost units].
         action_smoothing: ``alpha``: fraction of the weighted noise added to the nominal [1].
-        control_limit_rad: Largest robot joint increment per step [rad].
-        initial_horizon: Horizon of the first iteration [steps].
-        waypoint_density_per_rad: Later horizons are ``floor(|q_goal - q| * density)`` [1/rad].
-        min_horizon, max_horizon: Bounds of that horizon [steps] (the original had no upper one).
+        control_limit_rad: Largest robot joint increment of a sampled control per step (the
+            nominal and the executed steps are not bounded by it, as in the original) [rad].
+        waypoint_density_per_rad: The nominal's waypoints along the guide are about
+            ``1 / density`` apart in the robot's joints, one control each, so the horizon is
+            about the guide's remaining length times the density (`planners.mppi_guide`) [1/rad].
+        max_horizon: Longest horizon [steps] (the original had no cap).
         weight_goal: Goal convergence weight [cost/rad].
         goal_metric: Distance of the goal convergence cost and the horizon: ``robot`` (the
             robot's 6 joints, the original's state) or ``state`` (all 10 angles).
@@ -58,9 +60,7 @@ class MPPIOptions:
     temperature: float = 0.5
     action_smoothing: float = 0.5
     control_limit_rad: float = 0.05
-    initial_horizon: int = 15
     waypoint_density_per_rad: float = 5.0
-    min_horizon: int = 2
     max_horizon: int = 30
     weight_goal: float = 1000.0
     goal_metric: str = "robot"
@@ -96,8 +96,8 @@ class MPPIOptions:
             raise ValueError(f"action smoothing must be in (0, 1], got {self.action_smoothing}")
         if self.control_limit_rad <= 0 or self.goal_tolerance_m <= 0:
             raise ValueError("control limit and goal tolerance must be positive")
-        if not 1 <= self.min_horizon <= self.max_horizon or self.initial_horizon < 1:
-            raise ValueError("horizons must satisfy 1 <= min_horizon <= max_horizon")
+        if self.max_horizon < 2 or self.waypoint_density_per_rad <= 0:
+            raise ValueError("max_horizon must be at least 2 and the waypoint density positive")
         if self.rollout_human_ik_iterations < 1 or self.execute_human_ik_iterations < 1:
             raise ValueError("the arm must follow: human IK iterations must be at least 1")
         if self.replan_every_steps < 1 or self.iterations_per_replan < 1:

@@ -2,9 +2,11 @@
 
 From state ``x`` with nominal controls ``U`` (H, 6): K noise sequences ``eps ~ N(0, sigma^2 I)``
 (the last one zero, so that the nominal itself is one of the samples), ``V = clip(U + eps)`` to
-the control limit, rollouts, costs ``S_k``, weights ``w_k ~ exp(-(S_k - min S) / lambda)``, then
-``U <- clip(U + alpha sum_k w_k eps_k)`` (action smoothing ``alpha``), and the new nominal's
-rollout.
+the control limit, ``eps <- V - U``, rollouts, costs ``S_k``, weights
+``w_k ~ exp(-(S_k - min S) / lambda)``, then ``U <- U + alpha sum_k w_k eps_k`` (action smoothing
+``alpha``), and the new nominal's rollout with the arm's IK converged. As in the original, only the
+samples are bounded: the nominal keeps the guide's waypoint steps (`planners.mppi_guide`), so its
+rollout, which the follower tracks, reaches toward the goal.
 """
 
 from __future__ import annotations
@@ -24,7 +26,8 @@ class Iteration(NamedTuple):
 
     Attributes:
         controls: The updated nominal controls (H, 6) [rad].
-        nominal: The updated nominal's rollout (H + 1, 10), starting at the iteration's state.
+        nominal: The updated nominal's rollout (H + 1, 10), starting at the iteration's state
+            (the arm's IK converged at each step).
         nominal_cost: Its total cost.
         goal_cost: Its goal convergence cost.
         best_sample_cost: The lowest total cost among the samples.
@@ -62,8 +65,8 @@ class MPPIUpdate:
         total = self.cost(x, states, e_pos, e_rot, goal, U, eps).total
         w = np.exp(-(total - total.min()) / o.temperature)
         w /= w.sum()
-        U_new = np.clip(U + o.action_smoothing * np.einsum("k,ktj->tj", w, eps), -limit, limit)
-        n_states, n_pos, n_rot = self.dynamics.rollout(x, U_new[None])
+        U_new = U + o.action_smoothing * np.einsum("k,ktj->tj", w, eps)
+        n_states, n_pos, n_rot = self.dynamics.rollout(x, U_new[None], converged=True)
         c = self.cost(x, n_states, n_pos, n_rot, goal, U_new, np.zeros((1, H, 6)))
         nominal = np.concatenate([x[None], n_states[0]], axis=0)
         return Iteration(U_new, nominal, float(c.total[0]), float(c.goal[0]), float(total.min()))

@@ -10,6 +10,7 @@ import numpy as np
 
 from planners.timing import Trajectory
 from toolkit import JOINT_NAMES, CoupledSystem
+from toolkit.batched_validity import batched_validity
 from toolkit.projectors import Projector
 from toolkit.validity import MemoizedValidity, ValidityChecker
 
@@ -57,29 +58,47 @@ def certify_path(
 ) -> Certification:
     """Check every waypoint of ``path`` (n, 10) for validity and the step bound between them.
 
-    ``validity`` may be the query's `MemoizedValidity`, so that waypoints the planner already
-    checked bit-for-bit are not checked twice.
+    The waypoints are checked in one batch (`toolkit.batched_validity`) unless ``validity`` is
+    given (the query's `MemoizedValidity` already holds most of a planned path's waypoints):
+    both give the same certification, with the one-state test's verdicts, worst contact errors
+    (recomputed one by one where the batch's come within 1e-12 of the worst) and reason for the
+    first invalid waypoint.
     """
-    checker = system.validity if validity is None else validity
     step_bound = system.scene.tolerances.max_step_rad if max_step_rad is None else max_step_rad
     path = np.asarray(path, dtype=float)
     if path.ndim != 2 or path.shape[1] != len(JOINT_NAMES) or len(path) < 1:
         return Certification(False, 0, math.nan, math.nan, math.nan, f"bad path shape {path.shape}")
-    worst_p = worst_r = 0.0
+    one_state = validity is not None and validity is not system.validity
+    if one_state:
+        results = [validity.is_valid(x) for x in path]
+        valid = np.array([v.valid for v in results])
+        pos = np.array([v.contact_pos_m for v in results])
+        rot = np.array([v.contact_rot_rad for v in results])
+    else:
+        batch = batched_validity(system).check(path)
+        valid, pos, rot = batch.valid, batch.contact_pos_m, batch.contact_rot_rad
+    worst = []
+    for values, name in ((pos, "pos_m"), (rot, "rot_rad")):
+        known = ~np.isnan(values)
+        if not known.any():
+            worst.append(0.0)
+        elif one_state:
+            worst.append(max(0.0, float(values[known].max())))
+        else:  # the one-state value where the batch's could be the largest
+            near = np.flatnonzero(known & (values >= values[known].max() - 1e-12))
+            one = [getattr(system.constraint.error(path[i]), name) for i in near]
+            worst.append(max(0.0, *one))
     reason = ""
-    for i, x in enumerate(path):
-        v = checker.is_valid(x)
-        if not math.isnan(v.contact_pos_m):
-            worst_p = max(worst_p, v.contact_pos_m)
-            worst_r = max(worst_r, v.contact_rot_rad)
-        if not v.valid and not reason:
-            reason = f"waypoint {i}: {v.reason} ({v.detail})"
+    if not valid.all():
+        i = int(np.argmin(valid))
+        v = results[i] if one_state else system.validity.is_valid(path[i])
+        reason = f"waypoint {i}: {v.reason} ({v.detail})"
     steps = np.abs(np.diff(path, axis=0)).max(axis=1) if len(path) > 1 else np.zeros(1)
     max_step = float(steps.max())
     if not reason and max_step > step_bound + 1e-9:
         i = int(np.argmax(steps))
         reason = f"step {i}->{i + 1}: {max_step:.4f} rad > {step_bound} rad"
-    return Certification(not reason, len(path), worst_p, worst_r, max_step, reason)
+    return Certification(not reason, len(path), worst[0], worst[1], max_step, reason)
 
 
 def densify_path(

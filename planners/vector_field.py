@@ -24,6 +24,14 @@ import numpy as np
 from toolkit.geometry import NumpyDistances
 
 
+def resample(path: np.ndarray, n: int) -> np.ndarray:
+    """``n`` points (n, d) linearly interpolated along ``path`` (m, d), evenly in its index (a
+    single point is repeated)."""
+    s_old = np.linspace(0.0, 1.0, len(path)) if len(path) > 1 else np.zeros(1)
+    s_new = np.linspace(0.0, 1.0, n)
+    return np.stack([np.interp(s_new, s_old, path[:, k]) for k in range(path.shape[1])], axis=1)
+
+
 @dataclass(frozen=True)
 class VectorFieldOptions:
     """Settings of `VectorFieldFollower` (defaults: the original system's).
@@ -38,7 +46,8 @@ class VectorFieldOptions:
         lookahead_margin_m: Margin added to the clearance when picking the local goal [m].
         min_repulsive_argument_m: ``d - d_0`` is floored here so the denominator stays positive
             inside an obstacle [m].
-        trajectory_samples: The trajectory is resampled to this many waypoints (linear).
+        trajectory_samples: The trajectory is resampled to this many waypoints (linear; the
+            original's 500).
         gradient_step_rad: Central-difference step of the clearance gradient [rad].
     """
 
@@ -50,7 +59,7 @@ class VectorFieldOptions:
     collision_threshold_m: float = 0.01
     lookahead_margin_m: float = 0.05
     min_repulsive_argument_m: float = -0.25
-    trajectory_samples: int = 100
+    trajectory_samples: int = 500
     gradient_step_rad: float = 1e-3
 
     def __post_init__(self) -> None:
@@ -108,14 +117,7 @@ class VectorFieldFollower:
     def set_trajectory(self, states: np.ndarray) -> None:
         """Follow ``states`` (n, 10) [rad] from now on (resampled, control points cached)."""
         states = np.atleast_2d(np.asarray(states, dtype=float))
-        n = self.options.trajectory_samples
-        if len(states) == 1:
-            states = np.repeat(states, 2, axis=0)
-        s_old = np.linspace(0.0, 1.0, len(states))
-        s_new = np.linspace(0.0, 1.0, n)
-        self.trajectory = np.stack(
-            [np.interp(s_new, s_old, states[:, k]) for k in range(states.shape[1])], axis=1
-        )
+        self.trajectory = resample(states, self.options.trajectory_samples)
         self._trajectory_points = self.distances.control_points(self.trajectory)
 
     def local_goal(self, x: np.ndarray, clearance_m: float) -> int:

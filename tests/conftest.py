@@ -11,7 +11,7 @@ import pinocchio as pin
 import pytest
 import torch
 
-from learn import Dataset, DatasetConfig, generate_dataset
+from learn import Dataset, DatasetConfig, TrainConfig, generate_dataset, save_checkpoint, train
 from toolkit import CoupledSystem
 
 SMALL = DatasetConfig(positives=60, negatives=300, chunk_size=30, workers=1)
@@ -36,6 +36,13 @@ def seated() -> CoupledSystem:
 def small_data() -> Dataset:
     """A small seated dataset (360 states), shared by the learning tests."""
     return generate_dataset("seated", SMALL, seed=3, progress=False)
+
+
+@pytest.fixture(scope="session")
+def small_checkpoint(tmp_path_factory, small_data) -> Path:
+    """A checkpoint of a tiny checker (one epoch, 8 hidden units) trained on `small_data`."""
+    result = train(small_data, TrainConfig(epochs=1, hidden=(8,)), progress=False)
+    return save_checkpoint(result, tmp_path_factory.mktemp("checkpoint") / "small.pt")
 
 
 def urdf_check(

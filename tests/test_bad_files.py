@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from eval.cli import EXIT_USAGE, main
-from learn import Dataset, TrainConfig, load_checkpoint, save_checkpoint, train
+from learn import Dataset, load_checkpoint
 from toolkit import CheckpointError, CoupledSystem, DatasetError, SceneError, load_scene
 from toolkit.model import robot_resources
 from toolkit.scene import builtin_scene_path
@@ -85,12 +85,6 @@ def test_m4c_train_names_the_file_that_is_not_a_dataset(capsys, tmp_path):
 
 
 # -- checkpoints -----------------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def checkpoint_file(tmp_path_factory, small_data) -> Path:
-    result = train(small_data, TrainConfig(epochs=1, hidden=(8,)), progress=False)
-    return save_checkpoint(result, tmp_path_factory.mktemp("ckpt") / "c.pt")
-
-
 @pytest.mark.parametrize(
     ("content", "kind"),
     [
@@ -118,8 +112,8 @@ def test_a_dataset_is_not_a_checkpoint(tmp_path, small_data):
     assert "x.npy" in _one_line_naming(e.value, path)
 
 
-def test_truncated_and_garbled_checkpoints_are_refused(tmp_path, checkpoint_file):
-    data = checkpoint_file.read_bytes()
+def test_truncated_and_garbled_checkpoints_are_refused(tmp_path, small_checkpoint):
+    data = small_checkpoint.read_bytes()
     path = tmp_path / "c.pt"
     cases = [data[:n] for n in range(1, len(data), max(1, len(data) // 40))]
     cases += [_garbled(data, seed) for seed in range(20)]  # mostly inside the weights
@@ -130,7 +124,7 @@ def test_truncated_and_garbled_checkpoints_are_refused(tmp_path, checkpoint_file
         text = _one_line_naming(e.value, path)
         assert "PyTorch" not in text and "weights_only" not in text  # our words, not torch's
     path.write_bytes(data)
-    assert load_checkpoint(path).thresholds == load_checkpoint(checkpoint_file).thresholds
+    assert load_checkpoint(path).thresholds == load_checkpoint(small_checkpoint).thresholds
 
 
 # -- scene files -----------------------------------------------------------------------------

@@ -2,13 +2,21 @@
 
 from __future__ import annotations
 
+import importlib.metadata
 import json
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
 
-from eval.cli import EXIT_USAGE, main
+import learn
+from eval.cli import EXIT_USAGE, build_parser, main
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def _run(capsys, argv: list[str]) -> tuple[int, str, str]:
@@ -104,3 +112,86 @@ def test_export_urdf_loads_in_pinocchio(capsys, tmp_path, seated):
     assert model.nq == seated.model.model.nq
     frames = {f.name for f in model.frames}
     assert {"grasp_robot", "grasp_human"} <= frames
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0
+    assert capsys.readouterr().out == f"m4c {importlib.metadata.version('manip4care-plus')}\n"
+
+
+def _help(capsys, argv: list[str]) -> str:
+    with pytest.raises(SystemExit) as e:
+        main([*argv, "--help"])
+    assert e.value.code == 0
+    return " ".join(capsys.readouterr().out.split())
+
+
+def test_help_shows_defaults_and_choices_in_plain_words(capsys):
+    commands = [[], *([name] for name in build_parser()._subparsers._group_actions[0].choices)]
+    for argv in commands:
+        text = _help(capsys, argv)
+        assert "`" not in text, argv  # no raw reStructuredText markup
+    plan = _help(capsys, ["plan"])
+    for shown in ("(default: crrtc)", "(default: analytic)", "(default: supine)", "{arm,state}"):
+        assert shown in plan
+    train = _help(capsys, ["train"])
+    assert "--epochs EPOCHS default: 100" in train and "(default: 0.98)" in train
+    assert "{" + ",".join(learn.FEATURES) + "}" in train
+    assert "(default: 5000)" in _help(capsys, ["dataset"])
+
+
+def test_help_and_export_import_nothing_heavy(tmp_path):
+    """What made every command start in ~5 s: the parser imported torch (through learn)."""
+    code = f"""
+import sys
+from eval.cli import main
+for argv in (["--help"], ["plan", "--help"], ["export-urdf", "--help"]):
+    try:
+        main(argv)
+    except SystemExit:
+        pass
+assert main(["export-urdf", "--scene", "supine", "-o", {str(tmp_path / "s.urdf")!r}]) == 0
+heavy = ("torch", "sklearn", "matplotlib", "meshcat", "mujoco", "scipy")
+print(sorted(m for m in heavy if m in sys.modules), file=sys.stderr)
+"""
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True
+    )
+    assert done.stderr.strip().splitlines()[-1] == "[]"
+
+
+def test_the_threshold_names_are_the_checkers():
+    import eval.cli
+
+    assert eval.cli.THRESHOLD_NAMES == learn.THRESHOLD_NAMES
+
+
+def test_same_seed_same_plan_across_processes():
+    """A query whose search samples (several tree nodes), planned by two fresh processes with
+    different hash seeds: the paths are the same to the bit."""
+    paths = []
+    for hash_seed in ("0", "1"):
+        done = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "eval.cli",
+                "plan",
+                "--scene",
+                "supine",
+                "--seed",
+                "9",
+                "--json",
+            ],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            env={**os.environ, "PYTHONHASHSEED": hash_seed},
+            check=True,
+        )
+        result = json.loads(done.stdout)
+        assert result["success"] and sum(result["tree_sizes"]) > 2
+        paths.append(np.array(result["path"]))
+    assert np.array_equal(paths[0], paths[1])

@@ -14,7 +14,7 @@ from planners.execution import Push, execute
 from planners.goals import sample_goal
 from planners.plan import plan
 from planners.timing import joint_limits, time_parameterize
-from toolkit import JOINT_NAMES, ArgumentError, CoupledSystem, SceneError, UnknownNameError
+from toolkit import ArgumentError, CoupledSystem, SceneError, UnknownNameError
 from toolkit.physics import DISTURBANCES, Disturbance, Simulation, build_physics_model
 
 DATA = Path(__file__).parent / "data"
@@ -31,7 +31,7 @@ def supine_plan(supine: CoupledSystem):
 
 @pytest.fixture(scope="module")
 def supine_physics(supine: CoupledSystem):
-    return build_physics_model(supine.scene)
+    return build_physics_model(supine.scene, supine.model.tree)
 
 
 def test_trajectory_respects_every_limit_at_every_sample(supine, supine_plan) -> None:
@@ -54,17 +54,18 @@ def test_trajectory_respects_every_limit_at_every_sample(supine, supine_plan) ->
 
 
 def test_physics_model_matches_pinocchio_kinematics(supine, supine_physics) -> None:
+    """MuJoCo (shoulder as a ball joint) and Pinocchio (three hinges) put the grasp frames at
+    the same poses; the simulation reads the same angles back."""
     pm = supine_physics
     m = pm.model
-    assert [
-        mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in m.dof_jntid[pm.dof_index]
-    ] == list(JOINT_NAMES)
-    d = mujoco.MjData(m)
+    sim = Simulation(
+        pm, Disturbance("none", supine.scene.disturbances, 1.0, np.random.default_rng(0))
+    )
     rng = np.random.default_rng(0)
-    robot = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "grasp_robot")
-    human = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "grasp_human")
+    robot, human = pm.grasp_bodies
+    d = sim.data
     for x in rng.uniform(supine.model.x_lower, supine.model.x_upper, (20, 10)):
-        d.qpos[pm.qpos_index] = x
+        sim.set_state(x)
         mujoco.mj_kinematics(m, d)
         for body, T in (
             (robot, supine.model.transform_grasp_robot_to_world(x)),
@@ -72,24 +73,31 @@ def test_physics_model_matches_pinocchio_kinematics(supine, supine_physics) -> N
         ):
             np.testing.assert_allclose(d.xpos[body], T.translation, atol=1e-9)
             np.testing.assert_allclose(d.xmat[body].reshape(3, 3), T.rotation, atol=1e-9)
+        if abs(abs(x[7]) - np.pi / 2) > 0.3:  # away from the shoulder's singularity: exact
+            np.testing.assert_allclose(sim.state(x + 0.01), x, atol=2e-4)
 
 
 def test_arm_masses_and_passive_joints_come_from_the_scene(supine, supine_physics) -> None:
     p, h = supine.scene.physics, supine.scene.human
-    m = supine_physics.model
+    pm = supine_physics
+    m = pm.model
     up = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "human_upper_arm")
     fore = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "human_forearm")
     fr = p.segment_mass_fractions
     assert m.body_mass[up] == pytest.approx(fr[0] * p.body_mass_kg)
     assert m.body_mass[fore] == pytest.approx((fr[1] + fr[2]) * p.body_mass_kg)
     assert -m.body_ipos[up][2] == pytest.approx(p.upper_arm_com_fraction * h.upper_arm_length_m)
-    d = mujoco.MjData(m)
+    sim = Simulation(
+        pm, Disturbance("none", supine.scene.disturbances, 1.0, np.random.default_rng(0))
+    )
     x = supine.rest_state()
-    x[6:] += 0.1  # 0.1 rad from the rest pose: the spring pulls back with k * 0.1
-    d.qpos[supine_physics.qpos_index] = x
-    mujoco.mj_forward(m, d)
-    spring = d.qfrc_spring[supine_physics.dof_index[6:]]
-    np.testing.assert_allclose(spring, -0.1 * np.array(p.arm_joint_stiffness_nm_rad), rtol=1e-9)
+    x[6] += 0.1  # 0.1 rad of flexion and of elbow flexion from the rest pose
+    x[9] += 0.1
+    sim.set_state(x)
+    mujoco.mj_forward(m, sim.data)
+    spring = sim.data.qfrc_spring[pm.arm_dofs]
+    assert spring[3] == pytest.approx(-0.1 * p.elbow_stiffness_nm_rad, rel=1e-9)
+    assert np.linalg.norm(spring[:3]) == pytest.approx(0.1 * p.shoulder_stiffness_nm_rad, rel=1e-6)
 
 
 def test_without_disturbance_execution_tracks_the_plan(supine, supine_plan) -> None:
@@ -207,3 +215,14 @@ def test_m4c_execute(capsys, tmp_path) -> None:
     assert main(["execute", "--disturbance", "quake"]) == EXIT_USAGE
     assert main(["execute", "--disturbance-scale", "-2"]) == EXIT_USAGE
     assert "disturbance" in capsys.readouterr().err
+
+
+def test_m4c_plan_timed_exports_the_trajectory(supine, capsys) -> None:
+    code = main(["plan", "--scene", "supine", "--seed", "1", "--timed", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0
+    tr = out["trajectory"]
+    speed, accel = joint_limits(supine)
+    assert np.all(np.abs(np.array(tr["velocities"])) <= speed + 1e-12)
+    assert np.all(np.abs(np.array(tr["accelerations"])) <= accel + 1e-12)
+    assert tr["positions"][-1] == out["path"][-1] and tr["times_s"][-1] == tr["duration_s"]

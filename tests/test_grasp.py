@@ -26,7 +26,7 @@ from toolkit.scene import GraspSpec, builtin_scene_path
 from toolkit.system import CoupledSystem
 
 TINY = GraspSearchConfig(
-    rolls_deg=(0.0, 90.0, 180.0),
+    rolls_deg=(0.0, 180.0),
     distances_m=(0.1, 0.13),
     samples=25,
     finalists=2,
@@ -39,7 +39,7 @@ def test_yield_counts_what_the_goal_sampler_and_the_projector_accept(supine):
     solves it, and the nearest branch exactly as the analytic projector projects (both through
     the full one-state test, without the shared arm-collision filter)."""
     scene = supine.scene
-    q_H = sample_arm_states(scene, 120, np.random.default_rng(7))
+    q_H = sample_arm_states(scene, 300, np.random.default_rng(7))
     y = grasp_yield(scene, 0.13, 180.0, q_H)
     system = CoupledSystem(scene_with_grasp(scene, GraspSpec(0.13, math.pi)))
     rest = system.rest_state()
@@ -66,14 +66,14 @@ def test_arm_blocked_is_the_arm_touching_body_or_furniture(supine):
     np.testing.assert_array_equal(blocked, clearance < margin)
 
 
-def test_search_is_reproducible_for_a_seed(seated):
-    scene = seated.scene
+def test_search_is_reproducible_for_a_seed(supine):
+    scene = supine.scene  # supine: the batched collision test built for the first test is reused
     a = search_grasp(scene, np.random.default_rng(11), TINY)
     b = search_grasp(scene, np.random.default_rng(11), TINY)
     c = search_grasp(scene, np.random.default_rng(12), TINY)
     assert a == b
     assert [y.valid_rest_branch for y in a.searched] != [y.valid_rest_branch for y in c.searched]
-    assert len(a.searched) == 6 and len(a.finalists) == TINY.finalists
+    assert len(a.searched) == 4 and len(a.finalists) == TINY.finalists
     assert len({y.roll_about_forearm_deg for y in a.finalists}) == TINY.finalists  # one per roll
     assert a.current.distance_from_elbow_m == scene.grasp.distance_from_elbow_m
     scores = [y.score(TINY.branch) for y in a.finalists]

@@ -16,10 +16,10 @@ from toolkit import CoupledSystem, UnknownNameError
 SMALL = MPPIOptions(samples=64)
 
 
-def easy_goal(system: CoupledSystem) -> np.ndarray:
-    """The rest pose with the shoulder moved 10 degrees (flexion, abduction), robot following."""
+def easy_goal(system: CoupledSystem, degrees: float = 10.0) -> np.ndarray:
+    """The rest pose with the shoulder moved ``degrees`` (flexion, abduction), robot following."""
     start = system.rest_state()
-    q_H = start[6:] + np.radians([10.0, 10.0, 0.0, 0.0])
+    q_H = start[6:] + np.radians([degrees, degrees, 0.0, 0.0])
     T = system.model.transform_grasp_human_to_world(np.concatenate([start[:6], q_H]))
     q_R = system.ik.same_branch(T.homogeneous, start[:6])
     goal = np.concatenate([q_R, q_H])
@@ -55,11 +55,20 @@ def test_rollouts_respect_control_bounds_and_limits(scene, request):
     wild = np.repeat(x[None], 50, axis=0)
     out, _, _ = planner.dynamics(wild, rng.uniform(-10.0, 10.0, (50, 6)), 3, 1)
     assert np.all(out >= m.x_lower - 1e-12) and np.all(out <= m.x_upper + 1e-12)
-    # an executed command is clipped to the control limit first
-    big = np.array([0.3, -0.3, 0.2, -0.2, 0.1, -0.1])
-    a, _ = planner.executor.step(x, big)
-    b, _ = planner.executor.step(x, np.clip(big, -0.05, 0.05))
-    assert a is not None and b is not None and np.array_equal(a[-1], b[-1])
+
+
+@pytest.mark.parametrize("scene", ["supine", "seated"])
+def test_an_executed_step_is_the_command_as_it_is(scene, request):
+    """The original executed the follower's command (norm up to 0.3 rad), not clipped to the
+    samples' control limit: the easy goal's robot increment reaches it in one step."""
+    system: CoupledSystem = request.getfixturevalue(scene)
+    planner = MPPIPlanner(system, options=SMALL)
+    x, goal = system.rest_state(), easy_goal(system)
+    command = goal[:6] - x[:6]
+    assert np.abs(command).max() > 4 * SMALL.control_limit_rad
+    new, why = planner.executor.step(x, command)
+    assert new is not None, why
+    assert np.abs(new[-1] - goal).max() < 1e-8
 
 
 def test_rollout_states_match_pinocchio_and_stay_near_the_manifold(supine):
@@ -87,7 +96,7 @@ def test_iterations_lower_the_cost_of_a_poor_nominal(scene, request):
     planner = MPPIPlanner(system, options=SMALL)
     x, goal = system.rest_state(), easy_goal(system)
     rng = np.random.default_rng(2)
-    U = -planner.guide.controls(x, planner.guide.reference_path(x, goal), 10)  # away from the goal
+    U = -planner.guide.controls(x, planner.guide.reference_path(x, goal), goal)  # away
     costs = []
     for _ in range(8):
         U, _, cost, _, _ = planner.update(x, U, goal, rng)
@@ -97,7 +106,7 @@ def test_iterations_lower_the_cost_of_a_poor_nominal(scene, request):
 
 
 def test_easy_query_distance_decreases_and_goal_is_reached(supine):
-    goal = easy_goal(supine)
+    goal = easy_goal(supine, 25.0)
     options = dataclasses.replace(SMALL, replan_every_steps=1, reference_waypoints=2)
     planner = MPPIPlanner(supine, options=options)
     result = planner.solve(supine.rest_state(), [goal], np.random.default_rng(0), 20.0)

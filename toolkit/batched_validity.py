@@ -25,6 +25,7 @@ bounds cannot rule out.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -227,3 +228,14 @@ class BatchedValidity:
                     best = min(best, d)
                 out[start + i] = best
         return out
+
+
+_BUILT: weakref.WeakKeyDictionary[CoupledSystem, BatchedValidity] = weakref.WeakKeyDictionary()
+
+
+def batched_validity(system: CoupledSystem) -> BatchedValidity:
+    """The `BatchedValidity` of ``system``, built once per system (kept while it lives)."""
+    found = _BUILT.get(system)
+    if found is None:
+        found = _BUILT[system] = BatchedValidity(system)
+    return found

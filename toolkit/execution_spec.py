@@ -53,8 +53,9 @@ class PhysicsSpec:
         hand_com_from_wrist_m: Hand centre of mass beyond the wrist along the forearm axis [m].
         gyration_fractions: Radii of gyration of upper arm and forearm about their centres of
             mass, transverse and longitudinal, as fractions of segment length (4).
-        arm_joint_stiffness_nm_rad: Passive stiffness toward the rest pose per arm joint [N m/rad].
-        arm_joint_damping_nms_rad: Passive damping per arm joint [N m s/rad].
+        shoulder_stiffness_nm_rad, elbow_stiffness_nm_rad: Passive stiffness toward the rest
+            pose [N m/rad] (the shoulder is one ball joint in the physics model).
+        shoulder_damping_nms_rad, elbow_damping_nms_rad: Passive damping [N m s/rad].
         grasp_time_constant_s: Time constant of the compliant weld at the grasp [s].
         grasp_damping_ratio: Damping ratio of the weld.
         grasp_torque_scale: Weight of the weld's rotation residual against its translation
@@ -71,8 +72,10 @@ class PhysicsSpec:
     forearm_com_fraction: float
     hand_com_from_wrist_m: float
     gyration_fractions: tuple[float, ...]
-    arm_joint_stiffness_nm_rad: tuple[float, ...]
-    arm_joint_damping_nms_rad: tuple[float, ...]
+    shoulder_stiffness_nm_rad: float
+    elbow_stiffness_nm_rad: float
+    shoulder_damping_nms_rad: float
+    elbow_damping_nms_rad: float
     grasp_time_constant_s: float
     grasp_damping_ratio: float
     grasp_torque_scale: float
@@ -125,6 +128,9 @@ class ExecutionSpec:
         rom_tolerance_rad: An arm joint further than this past its range is a violation [rad]
             (MuJoCo's joint limits are stiff springs: an arm driven against its anatomical stop
             enters it by a few milliradians).
+        planning_collision_margin_m: Collision margin the execution's plans keep, wider than the
+            scene's test so that tracking errors do not touch [m].
+        replan_hold_s: Simulated time the robot holds still while it replans [s].
         max_replans: Replanning budget of one task.
         task_time_limit_s: Simulated time after which the task has failed [s].
     """
@@ -136,6 +142,8 @@ class ExecutionSpec:
     goal_tolerance_m: float
     goal_tolerance_rad: float
     rom_tolerance_rad: float
+    planning_collision_margin_m: float
+    replan_hold_s: float
     max_replans: int
     task_time_limit_s: float
 
@@ -173,8 +181,10 @@ def read_physics(t: _Table) -> PhysicsSpec:
         forearm_com_fraction=t.number("forearm_com_fraction", 0.0, 1.0),
         hand_com_from_wrist_m=t.number("hand_com_from_wrist_m", 0.0, 0.3),
         gyration_fractions=t.vector("gyration_fractions", 4, 0.01, 1.0),
-        arm_joint_stiffness_nm_rad=t.vector("arm_joint_stiffness_nm_rad", 4, 0.0, 1e3),
-        arm_joint_damping_nms_rad=t.vector("arm_joint_damping_nms_rad", 4, 0.0, 1e3),
+        shoulder_stiffness_nm_rad=t.number("shoulder_stiffness_nm_rad", 0.0, 1e3),
+        elbow_stiffness_nm_rad=t.number("elbow_stiffness_nm_rad", 0.0, 1e3),
+        shoulder_damping_nms_rad=t.number("shoulder_damping_nms_rad", 0.0, 1e3),
+        elbow_damping_nms_rad=t.number("elbow_damping_nms_rad", 0.0, 1e3),
         grasp_time_constant_s=t.number("grasp_time_constant_s", 1e-4, 1.0),
         grasp_damping_ratio=t.number("grasp_damping_ratio", 0.01, 10.0),
         grasp_torque_scale=t.number("grasp_torque_scale", 1e-3, 1e3),
@@ -215,6 +225,8 @@ def read_execution(t: _Table) -> ExecutionSpec:
         goal_tolerance_m=t.number("goal_tolerance_m", 1e-4, 1.0),
         goal_tolerance_rad=t.number("goal_tolerance_rad", 1e-4, math.pi),
         rom_tolerance_rad=t.number("rom_tolerance_rad", 0.0, 0.1),
+        planning_collision_margin_m=t.number("planning_collision_margin_m", 0.0, 0.1),
+        replan_hold_s=t.number("replan_hold_s", 0.0, 60.0),
         max_replans=int(replans),
         task_time_limit_s=t.number("task_time_limit_s", 0.1, 3600.0),
     )

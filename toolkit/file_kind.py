@@ -6,8 +6,12 @@ expected, instead of passing on a parser's message about the wrong format.
 
 from __future__ import annotations
 
+import re
+
 ZIP_ARCHIVE = "a zip archive"
 HEAD_BYTES = 512  # how much of a file `file_kind` needs
+# an object, or an array of values (a TOML table header such as "[robot]" is not JSON)
+_JSON_START = re.compile(r'\{|\[\s*($|[\[{"\-\d\]]|true|false|null)')
 _MAGIC: tuple[tuple[bytes, str], ...] = (
     (b"PK\x03\x04", ZIP_ARCHIVE),
     (b"PK\x05\x06", ZIP_ARCHIVE),  # an empty zip archive
@@ -37,15 +41,7 @@ def file_kind(head: bytes) -> str:
     if "\x00" in text:
         return "binary data"
     stripped = text.lstrip()
-    if (
-        stripped.startswith("{")
-        or stripped[:1] == "["
-        and stripped[1:].lstrip()[:1]
-        in (
-            *'[{"-0123456789tfn]',
-            "",
-        )
-    ):  # a TOML table header ("[robot]") is not JSON
+    if _JSON_START.match(stripped):
         return "JSON text"
     if stripped.startswith("<"):
         return "XML text"

@@ -12,9 +12,11 @@ The search: a grid of rolls and distances on one sample of arm states (common ra
 that candidates differ only by the grasp); the best distance of each roll, the best rolls first,
 are the finalists, re-measured with the scene's own grasp on a fresh sample, so that the reported
 yields carry no selection bias. Finalists differ in roll because neighbouring grasps tend to share
-whatever splits their valid set (a plan benchmark then picks among them). States run one at a
-time through `ValidityChecker.is_valid`; the arm's collisions with the body and furniture do not
-depend on the grasp and are tested once per state.
+whatever splits their valid set (a plan benchmark then picks among them). Each state gets the
+answer of `ValidityChecker.is_valid`: limits and contact residual one state at a time, collisions
+batched by `BatchedValidity` (one per scene: the collision geometry does not depend on the grasp).
+The arm's collisions with the body and furniture do not depend on the grasp either and are tested
+once per state.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ import numpy as np
 import pinocchio as pin
 from tqdm import tqdm
 
+from toolkit.batched_validity import BatchedValidity
 from toolkit.errors import ArgumentError, SceneError, StateError
 from toolkit.model import CoupledModel
 from toolkit.projectors import AnalyticProjector
@@ -189,6 +192,42 @@ def arm_blocked(model: CoupledModel, q_H: np.ndarray) -> np.ndarray:
     return out
 
 
+def _valid(
+    system: CoupledSystem, collisions: BatchedValidity, rows: list[np.ndarray]
+) -> np.ndarray:
+    """`ValidityChecker.is_valid` of each state: its limit and residual stages one state at a
+    time on ``system``, its collision stage batched (the collision geometry is the same for every
+    grasp, so ``collisions`` may come from another grasp's system)."""
+    valid = np.zeros(len(rows), dtype=bool)
+    tol = system.scene.tolerances
+    for i, x in enumerate(rows):
+        err = system.constraint.error(x)
+        valid[i] = system.validity.within_limits(x) is None and (
+            err.pos_m <= tol.contact_pos_m and err.rot_rad <= tol.contact_rot_rad
+        )
+    if valid.any():
+        valid[valid] = ~collisions.collides(np.array(rows)[valid])
+    return valid
+
+
+def collision_checker(scene: Scene) -> BatchedValidity:
+    """The batched collision test of ``scene``'s geometry, which is the same for every grasp.
+
+    Remembered per scene (the grasp, description and source aside) for the process's last few
+    scenes: fitting the bounding shapes of the robot's meshes takes a few seconds.
+    """
+    key = repr(dataclasses.replace(scene, grasp=GraspSpec(0.0, 0.0), description="", source=""))
+    if key not in _CHECKERS:
+        while len(_CHECKERS) >= _CHECKERS_KEPT:
+            _CHECKERS.pop(next(iter(_CHECKERS)))
+        _CHECKERS[key] = BatchedValidity(CoupledSystem(scene))
+    return _CHECKERS[key]
+
+
+_CHECKERS: dict[str, BatchedValidity] = {}
+_CHECKERS_KEPT = 4
+
+
 def grasp_yield(
     scene: Scene,
     distance_from_elbow_m: float,
@@ -207,6 +246,7 @@ def grasp_yield(
     system = CoupledSystem(scene_with_grasp(scene, grasp))
     if blocked is None:
         blocked = arm_blocked(system.model, q_H)
+    collisions = collision_checker(scene)
     counts = {"rest": 0, "nearest": 0, "unreachable": 0}
     try:
         rest = system.rest_state()
@@ -216,7 +256,7 @@ def grasp_yield(
         rest, rest_valid, rest_reason = None, False, str(exc)
     if rest_valid:  # a grasp whose rest pose is invalid is never chosen: its states are not run
         projector = AnalyticProjector(system.model, system.constraint, system.ik)
-        is_valid = system.validity.is_valid
+        same_rows, shared, near_rows = [], [], []  # shared: the nearest branch is the rest one
         for q in q_H[~blocked]:
             T = projector.transform_grasp_human_to_world(q)
             branches = system.ik.branches(T)
@@ -224,13 +264,16 @@ def grasp_yield(
                 counts["unreachable"] += 1
                 continue
             same = system.ik.same_branch(T, rest[:6])
-            ok_same = same is not None and bool(is_valid(np.concatenate([same, q])))
-            counts["rest"] += ok_same
             near = system.ik.nearest(T, rest[:6], branches)
-            if near is not None and same is not None and np.array_equal(near.q, same):
-                counts["nearest"] += ok_same
-            elif near is not None:
-                counts["nearest"] += bool(is_valid(np.concatenate([near.q, q])))
+            if same is not None:
+                same_rows.append(np.concatenate([same, q]))
+                shared.append(near is not None and np.array_equal(near.q, same))
+            if near is not None and not (same is not None and shared[-1]):
+                near_rows.append(np.concatenate([near.q, q]))
+        valid = _valid(system, collisions, same_rows + near_rows)
+        counts["rest"] = int(valid[: len(same_rows)].sum())
+        counts["nearest"] = int(valid[: len(same_rows)][shared].sum())
+        counts["nearest"] += int(valid[len(same_rows) :].sum())
     return GraspYield(
         distance_from_elbow_m,
         roll_about_forearm_deg,
@@ -254,10 +297,10 @@ def _measure(
     scene: Scene,
     grasps: list[tuple[float, float]],
     q_H: np.ndarray,
-    blocked: np.ndarray,
     desc: str,
     progress: bool,
 ) -> list[GraspYield]:
+    blocked = arm_blocked(collision_checker(scene).system.model, q_H)
     bar = tqdm(grasps, desc=desc, unit="grasp", disable=not progress, leave=False)
     return [grasp_yield(scene, d, r, q_H, blocked) for d, r in bar]
 
@@ -277,14 +320,12 @@ def search_grasp(
         raise ArgumentError("rng", f"expected a numpy.random.Generator, got {type(rng).__name__}")
     config = GraspSearchConfig() if config is None else config
     config.check(scene)
-    model = CoupledModel(scene)
     q_H = sample_arm_states(scene, config.samples, rng)
-    blocked = arm_blocked(model, q_H)
     grid = [
         (round(d, 4), _wrap_deg(r)) for d in config.distances_for(scene) for r in config.rolls_deg
     ]
     grid = list(dict.fromkeys(grid))
-    searched = _measure(scene, grid, q_H, blocked, f"grasp grid {scene.name}", progress)
+    searched = _measure(scene, grid, q_H, f"grasp grid {scene.name}", progress)
     best: dict[float, GraspYield] = {}  # the best distance of each roll
     for y in searched:
         r = y.roll_about_forearm_deg
@@ -296,12 +337,9 @@ def search_grasp(
         raise StateError("no grasp of the grid holds the arm at rest in a valid state", "rest")
     ranked = sorted(best.values(), key=lambda y: -y.score(config.branch))[: config.finalists]
     fresh = sample_arm_states(scene, config.holdout_samples, rng)
-    fresh_blocked = arm_blocked(model, fresh)
     own = (scene.grasp.distance_from_elbow_m, math.degrees(scene.grasp.roll_about_forearm_rad))
     finals = [(y.distance_from_elbow_m, y.roll_about_forearm_deg) for y in ranked] + [own]
-    measured = _measure(
-        scene, finals, fresh, fresh_blocked, f"grasp hold-out {scene.name}", progress
-    )
+    measured = _measure(scene, finals, fresh, f"grasp hold-out {scene.name}", progress)
     finalists = sorted(measured[:-1], key=lambda y: -y.score(config.branch))
     return GraspSearchResult(tuple(finalists), measured[-1], tuple(searched), config)
 

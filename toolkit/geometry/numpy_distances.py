@@ -172,6 +172,17 @@ class NumpyDistances:
             A[:, idx], B[:, idx] = world[:, : len(idx)], world[:, len(idx) :]
         return A, B
 
+    def capsule_spheres(self) -> tuple[tuple[int, np.ndarray, float], ...]:
+        """The sphere cover of every moving body's bounding capsule, as measured against boxes
+        and cylinders: ``(body index, centres (S, 3) in the body's joint frame [m], radius [m])``
+        per capsule."""
+        out = []
+        for k, r in enumerate(self._sphere_r):
+            t = np.unique(self._sphere_t[k])
+            centres = self._cap_a[k] + t[:, None] * (self._cap_b[k] - self._cap_a[k])
+            out.append((int(self._cap_body[k]), centres, float(r)))
+        return tuple(out)
+
     def capsule_segments(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World end points (N, C, 3) and (N, C, 3) [m] of every bounding capsule's segment."""
         A, B = self._segments3(x)

@@ -6,8 +6,9 @@ reads the STL collision meshes). Added from the scene's ``[physics]`` table:
 
 - arm segment masses, centres of mass and inertias (anthropometric fractions of body mass and
   segment length; the hand is a point mass on the forearm beyond the wrist);
-- passive stiffness toward the rest pose and damping at each arm joint; the joints' ranges are
-  the range of motion, enforced as MuJoCo joint limits;
+- the shoulder as one ball joint (`toolkit.physics.shoulder`: the planning model's three hinges
+  are Euler angles with a singularity a real shoulder does not have), the elbow a hinge within
+  its range of motion; passive stiffness toward the rest pose and damping at both;
 - the grasp, a compliant weld between ``grasp_robot`` and ``grasp_human`` (time constant and
   damping ratio: a cuff on soft tissue);
 - the robot on joint PD control (a position and a velocity actuator per joint), gravity
@@ -26,8 +27,10 @@ import mujoco
 import numpy as np
 
 from toolkit.execution_spec import require
+from toolkit.geometry.tree import KinematicTree
 from toolkit.human_arm import GRASP_HUMAN_FRAME
 from toolkit.model import GRASP_ROBOT_FRAME, JOINT_NAMES, system_urdf
+from toolkit.physics.shoulder import ShoulderAngles
 from toolkit.scene import Scene
 
 ARM_LINKS: tuple[str, str] = ("human_upper_arm", "human_forearm")
@@ -40,26 +43,33 @@ class PhysicsModel:
 
     Attributes:
         model: The compiled `mujoco.MjModel`.
-        qpos_index: ``qpos`` address of each joint of `JOINT_NAMES` (10,).
-        dof_index: ``qvel`` address of each joint (10,).
+        robot_qpos, robot_dofs: ``qpos`` / ``qvel`` addresses of the robot's 6 joints.
+        shoulder_qpos: ``qpos`` address of the shoulder ball joint's quaternion (4 values).
+        arm_dofs: ``qvel`` addresses of the shoulder's 3 rotation speeds and the elbow's.
+        elbow_qpos: ``qpos`` address of the elbow.
+        shoulder: Converts between the ball joint and the three shoulder angles.
         position_actuators, velocity_actuators: Actuator ids of the robot's 6 joints.
         weld: Equality id of the grasp weld.
+        grasp_bodies: Body ids of ``grasp_robot`` and ``grasp_human``.
         arm_mass_kg: Total mass of the arm (upper arm, forearm, hand) [kg].
     """
 
     model: mujoco.MjModel
-    qpos_index: np.ndarray
-    dof_index: np.ndarray
+    robot_qpos: np.ndarray
+    robot_dofs: np.ndarray
+    shoulder_qpos: int
+    arm_dofs: np.ndarray
+    elbow_qpos: int
+    shoulder: ShoulderAngles
     position_actuators: np.ndarray
     velocity_actuators: np.ndarray
     weld: int
+    grasp_bodies: tuple[int, int]
     arm_mass_kg: float
 
 
 def _urdf_for_mujoco(scene: Scene) -> str:
-    text = re.sub(
-        r"<visual>.*?</visual>", "", system_urdf(scene, mesh_filename=str), flags=re.S
-    )
+    text = re.sub(r"<visual>.*?</visual>", "", system_urdf(scene, mesh_filename=str), flags=re.S)
     i = text.index(">", text.index("<robot")) + 1
     return text[:i] + _COMPILER + text[i:]
 
@@ -72,8 +82,8 @@ def _segment_inertia(
     return [it, it, mass * (r_axial * length) ** 2]
 
 
-def build_physics_model(scene: Scene) -> PhysicsModel:
-    """Compile the MuJoCo model of ``scene``.
+def build_physics_model(scene: Scene, tree: KinematicTree) -> PhysicsModel:
+    """Compile the MuJoCo model of ``scene`` (``tree``: its planning model's kinematic tree).
 
     Raises:
         SceneError: the scene has no ``[physics]`` table.
@@ -106,12 +116,18 @@ def build_physics_model(scene: Scene) -> PhysicsModel:
         if b.name and not b.name.startswith("human_") and not b.name.startswith("obstacle_"):
             b.gravcomp = 1.0  # the robot's controller compensates its own weight
 
-    rest = np.asarray(h.rest_rad)
-    for i, name in enumerate(JOINT_NAMES[6:]):
-        j = spec.joint(name)
-        j.stiffness = [p.arm_joint_stiffness_nm_rad[i], 0.0, 0.0]  # linear term only
-        j.springref = float(rest[i])
-        j.damping = [p.arm_joint_damping_nms_rad[i], 0.0, 0.0]
+    flexion, abduction, rotation, elbow = JOINT_NAMES[6:]
+    for name in (flexion, abduction):  # their bodies become fixed to the torso
+        spec.delete(spec.joint(name))
+    ball = spec.joint(rotation)
+    ball.type = mujoco.mjtJoint.mjJNT_BALL
+    ball.limited = mujoco.mjtLimited.mjLIMITED_FALSE  # the monitor checks the range of motion
+    ball.stiffness = [p.shoulder_stiffness_nm_rad, 0.0, 0.0]  # linear terms only
+    ball.damping = [p.shoulder_damping_nms_rad, 0.0, 0.0]
+    hinge = spec.joint(elbow)
+    hinge.stiffness = [p.elbow_stiffness_nm_rad, 0.0, 0.0]
+    hinge.damping = [p.elbow_damping_nms_rad, 0.0, 0.0]
+    hinge.springref = float(h.rest_rad[3])
     for i, name in enumerate(JOINT_NAMES[:6]):
         spec.joint(name).limited = mujoco.mjtLimited.mjLIMITED_FALSE  # the plan keeps the limits
         a = spec.add_actuator(name=f"{name}_position", target=name)
@@ -131,15 +147,28 @@ def build_physics_model(scene: Scene) -> PhysicsModel:
     weld.solref = [p.grasp_time_constant_s, p.grasp_damping_ratio]
 
     model = spec.compile()
-    joint = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in JOINT_NAMES]
+    names = (*JOINT_NAMES[:6], rotation, elbow)
+    jid = {n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in names}
     act = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in _actuator_names()]
+    shoulder = ShoulderAngles(tree)
+    q_ball = model.jnt_qposadr[jid[rotation]]
+    model.qpos_spring[q_ball : q_ball + 4] = shoulder.quaternion(np.asarray(h.rest_rad[:3]))
+    d_ball = model.jnt_dofadr[jid[rotation]]
     return PhysicsModel(
         model=model,
-        qpos_index=np.array([model.jnt_qposadr[j] for j in joint]),
-        dof_index=np.array([model.jnt_dofadr[j] for j in joint]),
+        robot_qpos=np.array([model.jnt_qposadr[jid[n]] for n in JOINT_NAMES[:6]]),
+        robot_dofs=np.array([model.jnt_dofadr[jid[n]] for n in JOINT_NAMES[:6]]),
+        shoulder_qpos=int(q_ball),
+        arm_dofs=np.array([d_ball, d_ball + 1, d_ball + 2, model.jnt_dofadr[jid[elbow]]]),
+        elbow_qpos=int(model.jnt_qposadr[jid[elbow]]),
+        shoulder=shoulder,
         position_actuators=np.array(act[0::2]),
         velocity_actuators=np.array(act[1::2]),
         weld=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, "grasp"),
+        grasp_bodies=tuple(
+            mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n)
+            for n in (GRASP_ROBOT_FRAME, GRASP_HUMAN_FRAME)
+        ),
         arm_mass_kg=m_up + m_fore + m_hand,
     )
 
