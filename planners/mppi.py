@@ -6,14 +6,12 @@ rollout costs (`planners.mppi_costs`), one MPPI iteration (`planners.mppi_update
 controls each iteration starts from (`planners.mppi_guide`), the execution of a step
 (`planners.mppi_execution`), and here the loop that drives them.
 
-**The loop.** From the start, toward the goal alternative nearest it (robot angles), its robot
-angles those the original's initial trajectory ends at (`MPPIPlanner.target`): every
+**The loop.** From the start, toward the goal alternative nearest it (robot angles): every
 ``replan_every_steps`` executed steps (the original replanned every 5 s of wall time; a step
 count keeps runs deterministic for a seed), the nominal controls follow the guide to the goal at
 the original's waypoint spacing (`planners.mppi_guide`) and ``iterations_per_replan`` MPPI
 iterations update them. The vector-field follower (`planners.vector_field`, the original's
-parameters) tracks MPPI's nominal rollout (the original appended the goal to it; toward a goal the
-arm cannot follow straight, that pulled the follower into commands the clamp cancels). Each
+parameters) tracks MPPI's nominal rollout with the goal appended, as in the original. Each
 executed step commands the follower's robot increment as it is (at most its maximum speed, as the
 original executed it) through the executor; a step it rejects forces a fresh MPPI iteration.
 Success, as in the original: ``grasp_robot`` within ``goal_tolerance_m`` of the goal's grasp point
@@ -126,44 +124,26 @@ class MPPIPlanner:
             ok, arr, reason, (), e.projection_calls, e.projection_successes, it, stats
         )
 
-    def target(
-        self, start: np.ndarray, goals: list[np.ndarray], allow_wrap: bool = True
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """The goal state MPPI drives to, and the original's initial trajectory to it (n, 10).
-
-        The goal alternative nearest ``start`` (robot angles); with ``allow_wrap``, its robot
-        angles shifted by the whole turns the initial trajectory's closed-form chain makes
-        (`NominalGuide.reference_path`), as the original's robot goal was that chain's end: the
-        same physical robot, reached without turning a wrist the other way round.
-        """
-        goal = min(goals, key=lambda g: float(np.linalg.norm(g[:6] - start[:6])))
-        guide = self.guide.reference_path(start, goal)
-        if allow_wrap and self.executor.validity.is_valid(guide[-1]).valid:
-            return guide[-1], guide
-        guide[-1] = goal
-        return goal, guide
-
     def solve(
         self,
         start: np.ndarray,
         goals: list[np.ndarray],
         rng: np.random.Generator,
         time_limit_s: float = DEFAULT_TIME_LIMIT_S,
-        allow_wrap: bool = True,
     ) -> SearchResult:
         """Drive from ``start`` toward the goal alternative nearest it (robot angles).
 
         ``goals`` are valid goal states that share the start's inverse-kinematics branch (see
         `planners.goal_alternatives`); they hold the same arm pose, so any of them is reached when
-        the grasp is within the tolerance of its grasp point. With ``allow_wrap`` the robot's
-        goal angles are those the original's initial trajectory ends at (`target`).
+        the grasp is within the tolerance of its grasp point.
         """
         o = self.options
         t_end = time.perf_counter() + time_limit_s
         x = np.array(start, dtype=float)
         if not goals:
             return SearchResult(False, np.empty((0, 10)), "no goal", (), 0, 0, 0)
-        goal, guide = self.target(x, goals, allow_wrap)
+        goal = min(goals, key=lambda g: float(np.linalg.norm(g[:6] - x[:6])))
+        guide = self.guide.reference_path(x, goal)
         branch = branch_flags(x[:6])
         p_goal = self._grasp_point(goal)
         path = [x.copy()]
@@ -199,7 +179,7 @@ class MPPIPlanner:
                     )
                 assert it is not None
                 guide = it.nominal  # the original's next guide (`NominalGuide.controls`)
-                self.follower.set_trajectory(it.nominal)
+                self.follower.set_trajectory(np.concatenate([it.nominal, goal[None]]))
                 since_replan = 0
             new, why = self.executor.step(x, self.follower.command(x).dq_R, branch)
             since_replan += 1

@@ -3,15 +3,16 @@ follows the grasp.
 
 Controls are robot joint increments ``u`` (6,) (the samples' at most ``control_limit_rad`` per
 joint and step): ``q_R <- clip(q_R + u)`` to the robot's limits; the arm follows the grasp:
-damped-least-squares steps of the human IK (`NumpyKinematics.human_ik`, position first with the
-orientation weighted by ``human_ik_orientation_weight_m``, clipped to the range of motion,
-warm-started at the previous ``q_H``) toward the robot's ``grasp_robot`` pose; then
+damped-least-squares steps of the human IK (`NumpyKinematics.human_ik`, warm-started at the
+previous ``q_H``, clipped to the range of motion) toward the robot's ``grasp_robot`` pose; then
 damped-least-squares steps of the robot toward the arm's ``grasp_human`` pose, as the original
-re-solved the robot after the human (robot FK, human IK, human FK, robot IK; 50 iterations each,
-where the samples here run a few). A small orientation weight lets the arm match the grasp
-position alone and leave the wrist to follow whatever orientation results, so that a robot
-command moves the robot by more than commanded (the original's PyBullet IK weighed a radian as a
-metre). Batched over any number of states.
+re-solved the robot after the human (robot FK, human IK, human FK, robot IK). The arm's IK is the
+original's PyBullet IK: a radian weighed as a metre (``human_ik_orientation_weight_m``), damped as
+Buss's damped least squares (``human_ik_damping``), 50 steps. The damping matters near the
+shoulder's coordinate singularity (90 degrees of abduction, where the flexion and
+external-rotation axes align): nearly undamped steps there swing both angles by about a radian
+for a 0.05 rad robot command, and the arm can come out on the far side of its range. Batched over
+any number of states.
 """
 
 from __future__ import annotations
@@ -73,6 +74,7 @@ class ArmFollowingDynamics:
             p_r,
             iterations=human_iterations,
             orientation_weight_m=self.options.human_ik_orientation_weight_m,
+            damping=self.options.human_ik_damping,
             tol_pos_m=0,
             tol_rot_rad=0,
             step_tol_rad=step_tol_rad,

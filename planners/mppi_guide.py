@@ -1,9 +1,9 @@
 """`NominalGuide`: where MPPI's nominal controls come from, as in the original.
 
 The guide is a path of states: first the original's initial trajectory
-(`NominalGuide.reference_path`: ``q_H`` interpolated to the goal, the robot held in closed form, its
-end the original's goal), then the previous nominal rollout. Each replan resamples it finely, takes
-it from its waypoint nearest the current state on, appends the goal, and keeps waypoints about
+(`NominalGuide.reference_path`: ``q_H`` interpolated to the goal, the robot held in closed form),
+then the previous nominal rollout. Each replan resamples it finely, takes it from its waypoint
+nearest the current state on, appends the goal, and keeps waypoints about
 ``1 / waypoint_density_per_rad`` apart in the robot's joints (`spaced_waypoints`): the nominal
 controls are their differences, one per waypoint (the last 0), so the horizon is the number of
 waypoints (at most ``max_horizon``; the original had no cap) and the nominal reaches the goal. The
@@ -18,7 +18,6 @@ from planners.mppi_options import MPPIOptions
 from planners.vector_field import resample
 from toolkit import CoupledSystem
 from toolkit.projectors import AnalyticProjector
-from toolkit.robot_ik import TWO_PI
 
 RESAMPLED_WAYPOINTS = 500  # the original's fine resampling of a guide before spacing it
 
@@ -51,24 +50,17 @@ class NominalGuide:
         ``q_H`` linearly interpolated from the start to the goal at ``reference_waypoints``
         points, the robot at each held by the closed-form IK on the start's branch, unwrapped to
         the previous waypoint's robot angles; no validity test (it only seeds MPPI's nominal
-        controls). Waypoints the robot cannot hold so are skipped. The last waypoint is the
-        goal's arm pose held so too: the original's robot goal was this chain's end
-        (``q_R_goal = q_R_traj[-1]``), which may differ from ``goal``'s robot angles by whole
-        turns; where the robot cannot hold it so, ``goal`` itself ends the path.
+        controls). Waypoints the robot cannot hold so are skipped; the goal ends the path.
         """
         n = self.options.reference_waypoints
         out = [np.asarray(start, dtype=float)]
-        end = np.array(goal, dtype=float)
-        for s in np.linspace(0.0, 1.0, max(n, 2))[1:]:
+        for s in np.linspace(0.0, 1.0, max(n, 2))[1:-1]:
             q_H = (1.0 - s) * start[6:] + s * goal[6:]
             T = self.analytic.transform_grasp_human_to_world(q_H)
             q_R = self.ik.same_branch(T, out[-1][:6])
-            if s == 1.0:
-                if q_R is not None:  # the goal's robot angles, shifted by the chain's whole turns
-                    end[:6] += TWO_PI * np.round((q_R - goal[:6]) / TWO_PI)
-                out.append(end)
-            elif q_R is not None:
+            if q_R is not None:
                 out.append(np.concatenate([q_R, q_H]))
+        out.append(np.asarray(goal, dtype=float))
         return np.array(out)
 
     def controls(self, x: np.ndarray, guide: np.ndarray, goal: np.ndarray) -> np.ndarray:

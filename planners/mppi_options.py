@@ -26,8 +26,8 @@ class MPPIOptions:
             about the guide's remaining length times the density (`planners.mppi_guide`) [1/rad].
         max_horizon: Longest horizon [steps] (the original had no cap).
         weight_goal: Goal convergence weight [cost/rad].
-        goal_metric: Distance of the goal convergence cost and the horizon: ``robot`` (the
-            robot's 6 joints, the original's state) or ``state`` (all 10 angles).
+        goal_metric: Distance of the goal convergence cost: ``robot`` (the robot's 6 joints,
+            the original's state) or ``state`` (all 10 angles).
         weight_path_length: Path length weight [cost per rad of realized robot joint motion].
         weight_collision: Collision weight [cost/step].
         collision_threshold_m: Collision threshold ``d_0`` [m].
@@ -41,8 +41,10 @@ class MPPIOptions:
         weight_rom: Range-of-motion weight [cost/step per margin].
         rom_margin_rad: Width of the penalised band inside each ROM limit [rad].
         human_ik_orientation_weight_m: Orientation weight of the arm's IK when it follows the
-            robot [m/rad] (position first; see `planners.mppi_dynamics`).
-        rollout_human_ik_iterations: Human IK steps per rollout step.
+            robot [m/rad] (the original's PyBullet IK weighed a radian as a metre).
+        human_ik_damping: Damping of the arm's damped-least-squares IK steps, added to
+            ``J^T J`` [1] (PyBullet's IK, Buss's damped least squares: lambda = 0.6, squared).
+        rollout_human_ik_iterations: Human IK steps per rollout step (the original's 50).
         rollout_robot_iterations: Robot re-solve steps per rollout step (0: none).
         execute_human_ik_iterations: Human IK steps (at most) of an executed step.
         reference_waypoints: Waypoints of the original's initial trajectory
@@ -74,8 +76,9 @@ class MPPIOptions:
     contact_rot_scale_rad: float = 0.1
     weight_rom: float = 100.0
     rom_margin_rad: float = 0.05
-    human_ik_orientation_weight_m: float = 0.2
-    rollout_human_ik_iterations: int = 2
+    human_ik_orientation_weight_m: float = 1.0
+    human_ik_damping: float = 0.36
+    rollout_human_ik_iterations: int = 50
     rollout_robot_iterations: int = 1
     execute_human_ik_iterations: int = 50
     reference_waypoints: int = 5
@@ -98,6 +101,8 @@ class MPPIOptions:
             raise ValueError("control limit and goal tolerance must be positive")
         if self.max_horizon < 2 or self.waypoint_density_per_rad <= 0:
             raise ValueError("max_horizon must be at least 2 and the waypoint density positive")
+        if self.human_ik_damping < 0 or self.human_ik_orientation_weight_m < 0:
+            raise ValueError("the arm's IK damping and orientation weight must not be negative")
         if self.rollout_human_ik_iterations < 1 or self.execute_human_ik_iterations < 1:
             raise ValueError("the arm must follow: human IK iterations must be at least 1")
         if self.replan_every_steps < 1 or self.iterations_per_replan < 1:

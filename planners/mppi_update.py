@@ -1,8 +1,8 @@
 """`MPPIUpdate`: one MPPI iteration: sample controls around the nominal, roll out, weigh, update.
 
 From state ``x`` with nominal controls ``U`` (H, 6): K noise sequences ``eps ~ N(0, sigma^2 I)``
-(the last one zero, so that the nominal itself is one of the samples), ``V = clip(U + eps)`` to
-the control limit, ``eps <- V - U``, rollouts, costs ``S_k``, weights
+(the last one zero, so that the nominal, clipped like every sample, is one of them),
+``V = clip(U + eps)`` to the control limit, ``eps <- V - U``, rollouts, costs ``S_k``, weights
 ``w_k ~ exp(-(S_k - min S) / lambda)``, then ``U <- U + alpha sum_k w_k eps_k`` (action smoothing
 ``alpha``), and the new nominal's rollout with the arm's IK converged. As in the original, only the
 samples are bounded: the nominal keeps the guide's waypoint steps (`planners.mppi_guide`), so its

@@ -11,6 +11,7 @@ import pytest
 
 from planners import certify_path, plan, sample_goal
 from planners.mppi import MPPIOptions, MPPIPlanner
+from planners.vector_field import resample
 from toolkit import CoupledSystem, UnknownNameError
 
 SMALL = MPPIOptions(samples=64)
@@ -60,15 +61,60 @@ def test_rollouts_respect_control_bounds_and_limits(scene, request):
 @pytest.mark.parametrize("scene", ["supine", "seated"])
 def test_an_executed_step_is_the_command_as_it_is(scene, request):
     """The original executed the follower's command (norm up to 0.3 rad), not clipped to the
-    samples' control limit: the easy goal's robot increment reaches it in one step."""
+    samples' control limit: the easy goal's robot increment nearly reaches it in one step."""
     system: CoupledSystem = request.getfixturevalue(scene)
     planner = MPPIPlanner(system, options=SMALL)
     x, goal = system.rest_state(), easy_goal(system)
     command = goal[:6] - x[:6]
-    assert np.abs(command).max() > 4 * SMALL.control_limit_rad
+    limit = SMALL.control_limit_rad
+    assert np.abs(command).max() > 4 * limit
     new, why = planner.executor.step(x, command)
-    assert new is not None, why
-    assert np.abs(new[-1] - goal).max() < 1e-8
+    clipped, _ = planner.executor.step(x, np.clip(command, -limit, limit))
+    assert new is not None and clipped is not None, why
+    left = np.abs(new[-1] - goal).max()
+    assert left < 0.02 and left < 0.1 * np.abs(clipped[-1] - goal).max()
+
+
+@pytest.mark.parametrize("scene", ["supine", "seated"])
+def test_the_nominal_follows_the_guide_to_the_goal_at_the_originals_spacing(scene, request):
+    """The original's nominal: differences of the guide's waypoints 1/density rad apart, to the
+    goal, one per waypoint; only the samples are clipped to the control limit."""
+    system: CoupledSystem = request.getfixturevalue(scene)
+    planner = MPPIPlanner(system, options=SMALL)
+    x, goal = system.rest_state(), easy_goal(system, 18.0)
+    guide = planner.guide.reference_path(x, goal)
+    U = planner.guide.controls(x, guide, goal)
+    spacing = 1.0 / SMALL.waypoint_density_per_rad
+    assert np.abs(x[:6] + U.sum(axis=0) - goal[:6]).max() < 1e-9  # it reaches the goal
+    assert np.linalg.norm(U, axis=1).max() <= spacing + 1e-9 and not U[-1].any()
+    length = np.linalg.norm(np.diff(resample(guide[:, :6], 500), axis=0), axis=1).sum()
+    assert len(U) >= length / spacing and np.abs(U).max() > 2 * SMALL.control_limit_rad
+    # an iteration keeps the nominal's steps (only its samples are bounded), so its rollout ends
+    # nearer the goal than the same controls clipped to the control limit would
+    it = planner.update(x, U, goal, np.random.default_rng(4))
+    assert np.abs(it.controls).max() > 1.5 * SMALL.control_limit_rad
+    limit = SMALL.control_limit_rad
+    clipped, _, _ = planner.dynamics.rollout(x, np.clip(it.controls, -limit, limit)[None], True)
+    left = np.linalg.norm(goal[:6] - it.nominal[-1, :6])
+    assert left < 0.75 * np.linalg.norm(goal[:6] - clipped[0, -1, :6])
+
+
+@pytest.mark.parametrize("scene", ["supine", "seated"])
+def test_the_arm_follows_smoothly_near_the_shoulders_coordinate_singularity(scene, request):
+    """At 87 degrees of abduction the flexion and external-rotation axes nearly align; the
+    original's damped IK moves the arm a little for a small robot command, where nearly undamped
+    steps swung both angles by about a radian (and out on the far side of the range)."""
+    system: CoupledSystem = request.getfixturevalue(scene)
+    planner = MPPIPlanner(system, options=SMALL)
+    x0 = system.rest_state()
+    q_H = np.array([0.8, 1.52, 0.2, 0.7])
+    T = system.model.transform_grasp_human_to_world(np.concatenate([x0[:6], q_H]))
+    x = np.concatenate([system.ik.same_branch(T.homogeneous, x0[:6]), q_H])
+    U = np.random.default_rng(5).uniform(-0.05, 0.05, (100, 6))
+    n = SMALL.execute_human_ik_iterations
+    out, _, _ = planner.dynamics(np.repeat(x[None], 100, axis=0), U, n, 0, step_tol_rad=1e-10)
+    moved = np.abs(out[:, 6:] - x[6:]).max(axis=1)
+    assert np.median(moved) < 0.1 and moved.max() < 0.3
 
 
 def test_rollout_states_match_pinocchio_and_stay_near_the_manifold(supine):
@@ -115,6 +161,9 @@ def test_easy_query_distance_decreases_and_goal_is_reached(supine):
     assert len(distance) >= 3
     assert all(b < a for a, b in itertools.pairwise(distance))
     assert np.array_equal(result.path[-1], goal)  # the final approach reached the goal itself
+    # the follower tracked the nominal rollout, then the goal, as the original did
+    assert np.array_equal(planner.follower.trajectory[-1], goal)
+    assert result.stats["executed_steps"] >= len(distance) and result.stats["rejected_steps"] == 0
     assert certify_path(supine, result.path).ok
 
 
