@@ -260,7 +260,14 @@ def _dataset_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--positives", type=_positive_int, default=5000, help="valid states")
     p.add_argument("--negatives", type=_count, default=25000, help="invalid states")
     p.add_argument("--seed", type=int, default=0, help="seed of the samples")
-    p.add_argument("--workers", type=_positive_int, default=2, help="processes")
+    p.add_argument("--workers", type=_positive_int, default=2, help="processes (or Ray CPUs)")
+    p.add_argument(
+        "--executor",
+        default="local",
+        choices=("local", "ray"),
+        help="local processes, or Ray (--address HOST:PORT, else a local Ray)",
+    )
+    p.add_argument("--address", help="Ray cluster HOST:PORT (with --executor ray)")
     p.add_argument("-o", "--output", required=True, help=".npz file to write")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout, only")
 
@@ -553,8 +560,13 @@ def run_dataset(args: argparse.Namespace) -> int:
     _check_outputs(("-o", str(output)))
     config = DatasetConfig(positives=args.positives, negatives=args.negatives, workers=args.workers)
     scene = load_scene(args.scene)
+    map_fn = None
+    if args.executor != "local" or args.address:
+        from eval.executor import make_executor
+
+        map_fn = make_executor(args.executor, args.address, args.workers).map
     t0 = time.perf_counter()
-    data = generate_dataset(scene, config, seed=args.seed, progress=True)
+    data = generate_dataset(scene, config, seed=args.seed, progress=True, map_fn=map_fn)
     elapsed = time.perf_counter() - t0
     path = write_atomic(output, data.to_bytes(), "-o")
     summary = {

@@ -21,7 +21,9 @@ import io
 import json
 import math
 import multiprocessing as mp
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -249,6 +251,15 @@ class _Chunk:
 _worker: tuple[CoupledSystem, BatchedValidity] | None = None
 
 
+def _run_scene_chunk(scene: Scene, chunk: _Chunk) -> dict[str, Any]:
+    """A chunk on a worker of an executor: the scene's system is built once per process."""
+    global _worker
+    if _worker is None or _worker[0].scene != scene:
+        system = CoupledSystem(scene)
+        _worker = (system, BatchedValidity(system))
+    return _run_chunk(chunk, _worker)
+
+
 def _init_worker(worker: tuple[CoupledSystem, BatchedValidity]) -> None:
     """Hand a forked worker the parent's system and batched test (inherited, not pickled)."""
     global _worker
@@ -347,9 +358,18 @@ def _split(total: int, parts: int) -> list[int]:
 
 
 def generate_dataset(
-    scene: Scene | str, config: DatasetConfig, seed: int, progress: bool = True
+    scene: Scene | str,
+    config: DatasetConfig,
+    seed: int,
+    progress: bool = True,
+    map_fn: Callable[[Callable[[Any], Any], list[Any]], list[Any]] | None = None,
 ) -> Dataset:
-    """Generate a dataset; reproducible for a seed whatever the number of workers."""
+    """Generate a dataset; reproducible for a seed whatever the number of workers.
+
+    ``map_fn(fn, chunks)``: run the chunks on an executor of your own (e.g. `eval.executor`'s
+    Ray executor; each worker builds the scene's system once); by default, ``config.workers``
+    forked processes that inherit the parent's system. Same seed, same dataset either way.
+    """
     scene = scene if isinstance(scene, Scene) else load_scene(scene)
     n_chunks = math.ceil(config.positives / config.chunk_size)
     n_failed = round(config.negatives * config.failed_fraction)
@@ -374,7 +394,10 @@ def generate_dataset(
     system = CoupledSystem(scene)
     worker = (system, BatchedValidity(system))
     results = []
-    if config.workers == 1:
+    if map_fn is not None:
+        results = list(map_fn(partial(_run_scene_chunk, scene), chunks))
+        bar.update(total)
+    elif config.workers == 1:
         for c in chunks:
             results.append(_run_chunk(c, worker))
             bar.update(len(results[-1]["x"]))

@@ -22,13 +22,14 @@ tolerance was met). Failure when the time limit is reached.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from planners.mppi_costs import RolloutCost
-from planners.mppi_dynamics import ArmFollowingDynamics
+from planners.mppi_dynamics import ArmFollowingDynamics, RolloutDeadlineError
 from planners.mppi_execution import StepExecutor
 from planners.mppi_guide import NominalGuide
 from planners.mppi_options import MPPIOptions
@@ -169,7 +170,17 @@ class MPPIPlanner:
                 d = float(self.cost.goal_distance(x[None], goal)[0])
                 U = self.guide.controls(x, guide, goal)
                 for _ in range(o.iterations_per_replan):
-                    it = self.update(x, U, goal, rng)
+                    self.dynamics.deadline = t_end  # an update can take seconds: its rollouts
+                    try:  # stop at the deadline
+                        it = self.update(x, U, goal, rng)
+                    except RolloutDeadlineError:
+                        reason = (
+                            f"time limit ({time_limit_s:g} s) reached with the grasp {gap:.3f} m "
+                            f"from the goal after {steps} executed steps"
+                        )
+                        return self._result(False, [], reason, iterations, steps)
+                    finally:
+                        self.dynamics.deadline = math.inf
                     U = it.controls
                     iterations += 1
                     self.history.append(

@@ -17,6 +17,8 @@ any number of states.
 
 from __future__ import annotations
 
+import math
+import time
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -27,6 +29,10 @@ if TYPE_CHECKING:
     from toolkit.geometry import NumpyKinematics
 
 CONVERGED_ROBOT_ITERATIONS = 10  # robot re-solve steps of a converged rollout (the nominal's)
+
+
+class RolloutDeadlineError(Exception):
+    """A rollout reached the search's deadline (`ArmFollowingDynamics.deadline`)."""
 
 
 class ArmFollowingDynamics:
@@ -48,6 +54,7 @@ class ArmFollowingDynamics:
         self.kinematics = kinematics
         self._lo, self._hi = x_lower[:6].copy(), x_upper[:6].copy()
         self.options = options
+        self.deadline = math.inf  # `time.perf_counter` value at which a rollout stops
 
     def __call__(
         self,
@@ -117,6 +124,8 @@ class ArmFollowingDynamics:
         if converged:
             human, robot, tol = o.execute_human_ik_iterations, CONVERGED_ROBOT_ITERATIONS, 1e-10
         for t in range(H):
+            if time.perf_counter() > self.deadline:  # one update can take seconds
+                raise RolloutDeadlineError
             x, e_pos[:, t], e_rot[:, t] = self(x, V[:, t], human, robot, step_tol_rad=tol)
             states[:, t] = x
         return states, e_pos, e_rot

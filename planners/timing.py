@@ -1,6 +1,8 @@
 """Time parameterisation of a path: toppra, time-optimal under joint speed and acceleration limits.
 
-The limits come from the scene's ``[timing]`` table: the UR5 model's joint speed limits scaled by
+Where toppra cannot parameterise a path (a zig-zag path makes its spline badly conditioned), the
+path is timed with straight segments from rest to rest instead. The limits come from the scene's
+``[timing]`` table: the UR5 model's joint speed limits scaled by
 a care factor and one robot acceleration limit, and the arm's comfort speed and acceleration per
 joint. toppra enforces them at its grid points, so they are applied with a small safety factor
 (`LIMIT_MARGIN`) and the sampled trajectory is checked against the full limits.
@@ -8,6 +10,8 @@ joint. toppra enforces them at its grid points, so they are applied with a small
 
 from __future__ import annotations
 
+import itertools
+import logging
 from dataclasses import dataclass
 from typing import Any
 
@@ -69,6 +73,43 @@ def joint_limits(system: CoupledSystem) -> tuple[np.ndarray, np.ndarray]:
     return speed, accel
 
 
+def _rest_to_rest(
+    way: np.ndarray, speed: np.ndarray, accel: np.ndarray, period: float
+) -> Trajectory:
+    """Straight segments between the waypoints, each from rest to rest on the fastest synchronised
+    trapezoid the limits allow (slower than toppra's, but feasible for any path)."""
+    starts, durations, profiles = [0.0], [], []
+    for a, b in itertools.pairwise(way):
+        d = np.abs(b - a)
+        moving = d > 0
+        v = float(np.min(speed[moving] / d[moving]))  # the profile u(t) in [0, 1]: u' <= v
+        acc = float(np.min(accel[moving] / d[moving]))  # u'' <= acc
+        ramp = min(v / acc, np.sqrt(1.0 / acc))  # time to full (or peak) speed
+        peak = acc * ramp
+        T = 2.0 * ramp + max(0.0, 1.0 - peak * ramp) / peak
+        durations.append(T)
+        profiles.append((ramp, peak, acc))
+        starts.append(starts[-1] + T)
+    duration = starts[-1]
+    times = np.append(np.arange(0.0, duration, period), duration)
+    k = np.clip(np.searchsorted(starts, times, side="right") - 1, 0, len(durations) - 1)
+    pos, vel, acc_out = (np.empty((len(times), way.shape[1])) for _ in range(3))
+    for i, (t, seg) in enumerate(zip(times, k, strict=True)):
+        ramp, peak, acc = profiles[seg]
+        T, tau = durations[seg], min(t - starts[seg], durations[seg])
+        if tau < ramp:
+            u, du, ddu = 0.5 * acc * tau**2, acc * tau, acc
+        elif tau <= T - ramp:
+            u, du, ddu = 0.5 * acc * ramp**2 + peak * (tau - ramp), peak, 0.0
+        else:
+            r = T - tau
+            u, du, ddu = 1.0 - 0.5 * acc * r**2, acc * r, -acc
+        delta = way[seg + 1] - way[seg]
+        pos[i], vel[i], acc_out[i] = way[seg] + u * delta, du * delta, ddu * delta
+    pos[0], pos[-1] = way[0], way[-1]
+    return Trajectory(times, pos, vel, acc_out, duration)
+
+
 def time_parameterize(system: CoupledSystem, path: np.ndarray) -> Trajectory:
     """Time-optimal trajectory along ``path`` (n, 10) [rad], at rest at both ends.
 
@@ -92,7 +133,7 @@ def time_parameterize(system: CoupledSystem, path: np.ndarray) -> Trajectory:
         return Trajectory(np.zeros(1), way[:1].copy(), z, z.copy(), 0.0)
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(way, axis=0), axis=1))])
     spline = toppra.SplineInterpolator(s / s[-1], way, bc_type="clamped")
-    toppra.setup_logging("WARNING")
+    logging.getLogger("toppra").setLevel(logging.ERROR)  # its warnings precede our fallback
     limits = [
         toppra.constraint.JointVelocityConstraint(np.stack([-speed, speed], 1) * LIMIT_MARGIN),
         toppra.constraint.JointAccelerationConstraint(np.stack([-accel, accel], 1) * LIMIT_MARGIN),
@@ -102,8 +143,8 @@ def time_parameterize(system: CoupledSystem, path: np.ndarray) -> Trajectory:
         limits, spline, gridpoints=grid, parametrizer="ParametrizeConstAccel"
     )
     traj = algo.compute_trajectory(0.0, 0.0)
-    if traj is None:
-        raise ArgumentError("path", "toppra found no feasible time parameterisation")
+    if traj is None:  # a badly conditioned spline (a zig-zag path): stop at every waypoint
+        return _rest_to_rest(way, speed, accel, period)
     # toppra holds the limits on its grid; between grid points the spline's curvature can push a
     # sample slightly past them. Slow the whole trajectory uniformly until every sample is within.
     k = 1.0

@@ -226,3 +226,20 @@ def test_m4c_plan_timed_exports_the_trajectory(supine, capsys) -> None:
     assert np.all(np.abs(np.array(tr["velocities"])) <= speed + 1e-12)
     assert np.all(np.abs(np.array(tr["accelerations"])) <= accel + 1e-12)
     assert tr["positions"][-1] == out["path"][-1] and tr["times_s"][-1] == tr["duration_s"]
+
+
+def test_rest_to_rest_timing_respects_the_limits_and_follows_the_path(supine, supine_plan) -> None:
+    """The fallback for paths toppra cannot parameterise: straight segments, rest to rest."""
+    from planners.timing import _rest_to_rest
+
+    r, _ = supine_plan
+    speed, accel = joint_limits(supine)
+    tr = _rest_to_rest(r.path, speed, accel, 0.01)
+    assert np.all(np.abs(tr.velocities) <= speed + 1e-12)
+    assert np.all(np.abs(tr.accelerations) <= accel + 1e-12)
+    np.testing.assert_array_equal(tr.positions[[0, -1]], r.path[[0, -1]])
+    # every sample lies on the straight segment between two consecutive waypoints
+    for x in tr.positions[:: max(1, len(tr.positions) // 50)]:
+        a, b = r.path[:-1], r.path[1:]
+        u = np.clip(np.einsum("ij,ij->i", x - a, b - a) / np.einsum("ij,ij->i", b - a, b - a), 0, 1)
+        assert np.min(np.abs(a + u[:, None] * (b - a) - x).max(axis=1)) < 1e-9

@@ -347,3 +347,17 @@ def test_out_that_is_a_file_exits_2(tmp_path, capsys):
     f.write_text("x")
     assert cli_main(["eval", "analytical_50", "--out", str(f)]) == 2
     assert "--out" in capsys.readouterr().err
+
+
+def test_m4c_dataset_on_ray_gives_the_same_dataset(ray_session):
+    """`m4c dataset` runs its chunks on the experiments' executor (Ray here): same seed, same
+    arrays as the default forked processes."""
+    from learn.dataset import DatasetConfig, generate_dataset
+    from toolkit import load_scene
+
+    scene = load_scene("seated")
+    config = DatasetConfig(positives=60, negatives=120, workers=2)
+    local = generate_dataset(scene, config, seed=5, progress=False)
+    with RayExecutor(progress=False) as ray_executor:
+        remote = generate_dataset(scene, config, seed=5, progress=False, map_fn=ray_executor.map)
+    assert local.digest() == remote.digest()

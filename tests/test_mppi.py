@@ -198,3 +198,18 @@ def test_a_table_ii_query_at_the_default_settings(supine):
     r = plan(supine, supine.rest_state(), goal, planner="mppi", seed=2, time_limit_s=30.0)
     assert r.success, r.reason
     assert certify_path(supine, r.path).ok
+
+
+def test_mppi_stops_at_its_time_limit_inside_an_update(seated) -> None:
+    """One MPPI update (500 rollouts of the damped arm IK) took seconds, and the search checked
+    its time only between updates: at a 0.5 s limit it planned for 1-8 s (issue 10)."""
+    import time
+
+    from planners import plan, sample_goal
+
+    goal = sample_goal(seated, np.random.default_rng(4))
+    plan(seated, seated.rest_state(), goal, planner="mppi", time_limit_s=0.05, seed=4)  # warm
+    t0 = time.perf_counter()
+    r = plan(seated, seated.rest_state(), goal, planner="mppi", time_limit_s=0.5, seed=4)
+    assert not r.success and "time limit" in r.reason
+    assert time.perf_counter() - t0 < 0.5 + 0.5  # within one rollout step (~0.1 s) and setup
