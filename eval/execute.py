@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-DISTURBANCE_NAMES = ("none", "tremor", "resist", "slip", "tracking")  # toolkit.physics.DISTURBANCES
+from toolkit.execution_spec import DEFAULT_DISTURBANCE, DISTURBANCES
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -19,8 +19,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checker", help="learned-checker checkpoint: filter mode and repair")
     p.add_argument(
         "--disturbance",
-        default="tremor",
-        choices=DISTURBANCE_NAMES,
+        default=DEFAULT_DISTURBANCE,
+        choices=DISTURBANCES,
         help="what disturbs the execution (magnitudes in the scene's [disturbances])",
     )
     p.add_argument(

@@ -19,6 +19,10 @@ if TYPE_CHECKING:
     from toolkit.scene import Scene, _Table
 
 SECTIONS: tuple[str, ...] = ("timing", "physics", "disturbances", "execution")
+# The named disturbances (`toolkit.physics.Disturbance`), here so that naming one (the CLI's
+# choices) does not import MuJoCo.
+DISTURBANCES: tuple[str, ...] = ("none", "tremor", "resist", "slip", "tracking")
+DEFAULT_DISTURBANCE = "tremor"
 
 
 @dataclass(frozen=True)

@@ -22,10 +22,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from toolkit.errors import ArgumentError, UnknownNameError
-from toolkit.execution_spec import DisturbanceSpec
+from toolkit.execution_spec import DEFAULT_DISTURBANCE, DISTURBANCES, DisturbanceSpec
 
-DISTURBANCES: tuple[str, ...] = ("none", "tremor", "resist", "slip", "tracking")
-DEFAULT_DISTURBANCE = "tremor"
+__all__ = ["DEFAULT_DISTURBANCE", "DISTURBANCES", "Disturbance"]
 
 
 @dataclass
