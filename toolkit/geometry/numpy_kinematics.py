@@ -8,9 +8,10 @@ residual's norms.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -63,6 +64,63 @@ class IKResult:
     iterations: int
     R: np.ndarray
     p: np.ndarray
+
+
+class DLSEvaluation(NamedTuple):
+    """One evaluation of a damped least-squares IK at a batch of joint angles: error norms
+    ``pos_m`` (N,) [m] and ``rot_rad`` (N,) [rad], the 6-vector ``error`` (N, 6) (linear first)
+    and its Jacobian (N, 6, n) with respect to the angles, and the frame's ``pose`` (any)."""
+
+    pos_m: np.ndarray
+    rot_rad: np.ndarray
+    error: np.ndarray
+    jacobian: np.ndarray
+    pose: Any
+
+
+def damped_least_squares(
+    evaluate: Callable[[np.ndarray], DLSEvaluation],
+    q: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    *,
+    iterations: int,
+    orientation_weight_m: float,
+    damping: float,
+    tol_pos_m: float,
+    tol_rot_rad: float,
+    step_tol_rad: float,
+    evaluate_last: bool = True,
+) -> tuple[np.ndarray, DLSEvaluation, int]:
+    """The damped least-squares iteration every IK here runs, on a batch of angles ``q`` (N, n).
+
+    Each step solves ``(Jw^T Jw + damping I) dq = Jw^T ew`` with the orientation rows of the
+    error and Jacobian weighted by ``orientation_weight_m`` [m/rad], and clips ``q + dq`` to
+    ``[lower, upper]``. Stops after ``iterations`` steps, when every state of the batch is within
+    both tolerances, or when the last step moved no angle by more than ``step_tol_rad``. With
+    ``evaluate_last=False`` the angles are not evaluated after the last step (the evaluation
+    returned is the one before it). Returns the angles, the last evaluation and the steps run.
+    """
+    q = np.array(q, dtype=float)
+    w = np.array([1.0, 1.0, 1.0, *(3 * [orientation_weight_m])])  # [1, m/rad]
+    eye = damping * np.eye(q.shape[1])
+    it = 0
+    last_step = np.inf
+    while True:
+        ev = evaluate(q)
+        converged = np.all(ev.pos_m <= tol_pos_m) and np.all(ev.rot_rad <= tol_rot_rad)
+        if it == iterations or converged or last_step < step_tol_rad:
+            return q, ev, it
+        Jw = w[None, :, None] * ev.jacobian
+        ew = w * ev.error
+        A = np.swapaxes(Jw, 1, 2) @ Jw + eye
+        b = np.einsum("nki,nk->ni", Jw, ew)
+        new = np.clip(q + np.linalg.solve(A, b[..., None])[..., 0], lower, upper)
+        last_step = float(np.abs(new - q).max())
+        q = new
+        it += 1
+        if it == iterations and not evaluate_last:
+            return q, ev, it
 
 
 class NumpyKinematics:
@@ -208,30 +266,29 @@ class NumpyKinematics:
         """
         x = np.array(np.atleast_2d(x), dtype=float)
         cols = np.array([self.tree.column(j) for j in frame.chain])
-        lo, hi = self.x_lower[cols], self.x_upper[cols]
-        w = np.array([1.0, 1.0, 1.0, *(3 * [orientation_weight_m])])  # [1, m/rad]
-        eye = damping * np.eye(len(cols))
-        it = 0
-        last_step = np.inf
-        while True:
+
+        def evaluate(q: np.ndarray) -> DLSEvaluation:
+            x[:, cols] = q
             Rf, pf, J = self.frame_jacobian(x, frame)
             e_p = p_target - pf
             e_r, theta = rotation_log(R_target @ np.swapaxes(Rf, 1, 2))
-            pos = np.linalg.norm(e_p, axis=-1)
-            converged = np.all(pos <= tol_pos_m) and np.all(theta <= tol_rot_rad)
-            if it == iterations or converged or last_step < step_tol_rad:
-                return IKResult(x[:, cols].copy(), pos, theta, it, Rf, pf)
-            Jw = w[None, :, None] * J
-            ew = w * np.concatenate([e_p, e_r], axis=-1)
-            A = np.swapaxes(Jw, 1, 2) @ Jw + eye
-            b = np.einsum("nki,nk->ni", Jw, ew)
-            dq = np.linalg.solve(A, b[..., None])[..., 0]
-            new = np.clip(x[:, cols] + dq, lo, hi)
-            last_step = float(np.abs(new - x[:, cols]).max())
-            x[:, cols] = new
-            it += 1
-            if it == iterations and not evaluate_last:  # errors and pose from before this step
-                return IKResult(x[:, cols].copy(), pos, theta, it, Rf, pf)
+            error = np.concatenate([e_p, e_r], axis=-1)
+            return DLSEvaluation(np.linalg.norm(e_p, axis=-1), theta, error, J, (Rf, pf))
+
+        q, last, it = damped_least_squares(
+            evaluate,
+            x[:, cols],
+            self.x_lower[cols],
+            self.x_upper[cols],
+            iterations=iterations,
+            orientation_weight_m=orientation_weight_m,
+            damping=damping,
+            tol_pos_m=tol_pos_m,
+            tol_rot_rad=tol_rot_rad,
+            step_tol_rad=step_tol_rad,
+            evaluate_last=evaluate_last,
+        )
+        return IKResult(q, last.pos_m, last.rot_rad, it, *last.pose)
 
     def human_ik(
         self, x: np.ndarray, R_target: np.ndarray, p_target: np.ndarray, **options: Any

@@ -15,6 +15,7 @@ import numpy as np
 import pinocchio as pin
 
 from toolkit.constraint import finite_state
+from toolkit.geometry.numpy_kinematics import DLSEvaluation, damped_least_squares
 from toolkit.projectors.base import ProjectionResult, ProjectorBase
 from toolkit.robot_ik import RobotIK
 
@@ -29,39 +30,39 @@ class HandshakeProjector(ProjectorBase):
     human_ik_iterations: int = 50
     orientation_weight_m: float = 0.05
     damping: float = 1e-4
-    _w: np.ndarray = field(init=False, repr=False)  # residual weights [1, m/rad]
     _h_cols: np.ndarray = field(init=False, repr=False)  # the arm's velocity columns
 
     def __post_init__(self) -> None:
-        self._w = np.array([1.0, 1.0, 1.0, *(3 * [self.orientation_weight_m])])
         self._h_cols = self.model.v_index[6:]
 
     def human_ik(self, q_H: np.ndarray, T_target: pin.SE3, q_R: np.ndarray) -> np.ndarray:
-        """Arm angles whose grasp frame best matches ``T_target`` (weighted), within the ROM."""
+        """Arm angles whose grasp frame best matches ``T_target`` (weighted), within the ROM:
+        `damped_least_squares` on the grasp frame's local error ``log6(T_h^-1 T_target)``."""
         m = self.model
-        lo, hi = m.x_lower[6:], m.x_upper[6:]
         x = np.concatenate([q_R, q_H])
-        for _ in range(self.human_ik_iterations):
-            q = m.q_from_x(x)
-            pin.computeJointJacobians(m.model, m.data, q)
+
+        def evaluate(q: np.ndarray) -> DLSEvaluation:
+            x[6:] = q[0]
+            pin.computeJointJacobians(m.model, m.data, m.q_from_x(x))
             pin.updateFramePlacements(m.model, m.data)
-            T_h = m.data.oMf[m.frame_grasp_human]
-            M = T_h.actInv(T_target)
-            e = pin.log6(M).vector
-            if np.linalg.norm(e[:3]) < 0.1 * self.tol_pos_m and np.linalg.norm(e[3:]) < 1e-9:
-                break
-            J = pin.getFrameJacobian(m.model, m.data, m.frame_grasp_human, pin.LOCAL)[
-                :, self._h_cols
-            ]
-            Jw = self._w[:, None] * J
-            ew = self._w * e
-            dq = np.linalg.solve(Jw.T @ Jw + self.damping * np.eye(4), Jw.T @ ew)
-            new = np.clip(x[6:] + dq, lo, hi)
-            step = np.abs(new - x[6:]).max()
-            x[6:] = new
-            if step < 1e-10:
-                break
-        return x[6:].copy()
+            e = pin.log6(m.data.oMf[m.frame_grasp_human].actInv(T_target)).vector
+            J = pin.getFrameJacobian(m.model, m.data, m.frame_grasp_human, pin.LOCAL)
+            norms = np.array([[np.linalg.norm(e[:3])], [np.linalg.norm(e[3:])]])
+            return DLSEvaluation(norms[0], norms[1], e[None], J[None, :, self._h_cols], None)
+
+        q, _, _ = damped_least_squares(
+            evaluate,
+            q_H[None],
+            m.x_lower[6:],
+            m.x_upper[6:],
+            iterations=self.human_ik_iterations,
+            orientation_weight_m=self.orientation_weight_m,
+            damping=self.damping,
+            tol_pos_m=0.1 * self.tol_pos_m,
+            tol_rot_rad=1e-9,
+            step_tol_rad=1e-10,
+        )
+        return q[0]
 
     def project(self, x: object) -> ProjectionResult:
         m = self.model
