@@ -2,16 +2,20 @@
 
     python -m eval.bench_plan --scene supine --trials 50
     python -m eval.bench_plan --scene all --trials 10 --variants all --json bench.json
+    python -m eval.bench_plan --scene all --trials 50 --edge-check both
 
 Each trial plans from the scene's rest pose to a goal drawn by `planners.sample_goal` with the
 trial's own seed, so every variant sees the same queries. Projection statistics come from random
 samples drawn the way each projector is used: the paper's sampler (uniform robot angles, the arm at
-rest) for ``handshake`` and ``dls``, uniform arm angles for ``analytic``.
+rest) for ``handshake`` and ``dls``, uniform arm angles for ``analytic``. ``--edge-check both`` runs
+every crrtc variant with each of `planners.crrtc.EDGE_CHECKS` (one-state or batched chart edge
+checks), one after the other in this process, on the same queries.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -20,8 +24,12 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm import tqdm
 
+from eval.output import check_output_path, write_atomic
 from planners import CRRTConnectOptions, plan, sample_goal
+from planners.crrtc import EDGE_CHECKS
 from toolkit import PROJECTOR_NAMES, CoupledSystem
+from toolkit.batched_validity import batched_validity
+from toolkit.errors import ToolkitError
 from toolkit.projectors.base import FAILURE_REASONS
 
 
@@ -33,10 +41,12 @@ class Variant:
     space: str
     projector: str
     sampler: str = "human"
+    edge_check: str = "single"
 
     @property
     def label(self) -> str:
         extra = "" if self.sampler == "human" else f"/{self.sampler}-sampler"
+        extra += "" if self.edge_check == "single" else f"/{self.edge_check}-edges"
         return f"{self.planner}/{self.space}/{self.projector}{extra}"
 
 
@@ -105,7 +115,11 @@ def run_variant(
     """
     start = system.rest_state()
     times, ok, calls, succ, pos, rot = [], 0, 0, 0, [], []
-    options = CRRTConnectOptions(sampler=variant.sampler) if variant.planner == "crrtc" else None
+    options = (
+        CRRTConnectOptions(sampler=variant.sampler, edge_check=variant.edge_check)
+        if variant.planner == "crrtc"
+        else None
+    )
     for i in tqdm(
         range(trials),
         desc=f"{system.scene.name} {variant.label}",
@@ -186,15 +200,34 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--goal-seed", type=int, default=1000, help="goal i uses seed goal_seed + i")
     ap.add_argument("--projection-samples", type=int, default=1000)
     ap.add_argument("--json", help="also write the results to this JSON file")
+    ap.add_argument(
+        "--edge-check",
+        choices=(*EDGE_CHECKS, "both"),
+        default="single",
+        help="crrtc's chart edge checks: one-state, batched, or both (every crrtc variant twice)",
+    )
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     if args.trials < 1:
         ap.error("--trials must be at least 1")
+    if args.json:
+        try:
+            check_output_path(args.json, "--json")
+        except ToolkitError as exc:
+            ap.error(str(exc))
     scenes = ["supine", "seated"] if args.scene == "all" else [args.scene]
     variants = DEFAULT_VARIANTS if args.variants == "default" else ALL_VARIANTS
+    checks = EDGE_CHECKS if args.edge_check == "both" else (args.edge_check,)
+    variants = tuple(
+        dataclasses.replace(v, edge_check=c) if v.planner == "crrtc" else v
+        for v in variants
+        for c in (checks if v.planner == "crrtc" else checks[:1])
+    )
     rows, proj = [], []
     for name in scenes:
         system = CoupledSystem(name)
+        if "batched" in checks:  # built (or loaded) before the clock runs, as in a long session
+            batched_validity(system)
         for v in variants:
             rows.append(
                 run_variant(
@@ -210,8 +243,8 @@ def main(argv: list[str] | None = None) -> int:
             )
     print(format_table(rows, proj))
     if args.json:
-        with open(args.json, "w", encoding="utf-8") as f:
-            json.dump({"plans": rows, "projections": proj, "args": vars(args)}, f, indent=2)
+        out = {"plans": rows, "projections": proj, "args": vars(args)}
+        write_atomic(args.json, json.dumps(out, indent=2), "--json")
     return 0
 
 

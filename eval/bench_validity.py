@@ -11,7 +11,8 @@ would be a bug); then each checkpoint's checker on the same states (`LearnedChec
 both heads, and the classifier alone). Costs are CPU time per state of this process (one thread),
 so that other work on the machine inflates them less than wall time. Also the conservative model's
 fit: for each robot mesh, its capsules, their union's volume against the mesh's, and how far the
-union's surface reaches beyond the mesh (coal's distance from points on it).
+union's surface reaches beyond the mesh (coal's distance from points on it); which pairs the
+batched test still leaves to coal, and how often; and its two-angle tables (`PairTable`).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from tqdm import tqdm
 
 from eval.output import check_output_path, write_atomic
 from toolkit import CoupledSystem
+from toolkit.errors import ToolkitError
 
 
 def manifold_states(system: CoupledSystem, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -141,6 +143,11 @@ def bench_scene(system: CoupledSystem, args: argparse.Namespace) -> dict:
         lambda: [system.validity.is_valid(x) for x in tqdm(X, file=sys.stderr, leave=False)], n
     )
     batch_s, res = cpu_per_state(lambda: batched.check(X), n)
+    cs = system.model.collision_set
+
+    def pair_name(k: int) -> str:
+        return " - ".join(cs.names(cs.pairs[k]))
+
     one_valid = np.array([r.valid for r in ref])
     one_reason = np.array([r.reason for r in ref])
     row = {
@@ -157,6 +164,20 @@ def bench_scene(system: CoupledSystem, args: argparse.Namespace) -> dict:
         },
         "reasons": res.counts(),
         "coal_pairs_per_state": res.coal_pairs / n,
+        "coal_by_pair": {
+            pair_name(k): int(res.coal_by_pair[k])
+            for k in np.argsort(-res.coal_by_pair, kind="stable")[:6]
+            if res.coal_by_pair[k]
+        },
+        "tables": [
+            {
+                "pair": pair_name(t.pair),
+                "grid": list(t.distance_m.shape),
+                "lever_m": list(t.lever_m),
+                "slack_m": float(np.pi * sum(np.divide(t.lever_m, t.distance_m.shape))),
+            }
+            for t in batched.tables
+        ],
         "checkers": [],
     }
     for spec in args.checkpoint:
@@ -193,8 +214,16 @@ def print_row(row: dict) -> None:
         f"\n{row['scene']}: {row['states']} manifold states; "
         f"one-state {row['one_state_us']:.1f} us/state, batched {row['batched_us']:.1f} us/state "
         f"({row['one_state_us'] / row['batched_us']:.1f}x); coal checks "
-        f"{row['coal_pairs_per_state']:.2f}/state"
+        f"{row['coal_pairs_per_state']:.3f}/state"
     )
+    top = ", ".join(f"{k} {v / row['states']:.4f}" for k, v in row["coal_by_pair"].items())
+    print(f"  coal checks per state by pair (most first): {top or 'none'}")
+    for t in row["tables"]:
+        print(
+            f"  table {t['pair']}: grid {t['grid'][0]}x{t['grid'][1]}, levers "
+            f"{t['lever_m'][0]:.3f}, {t['lever_m'][1]:.3f} m/rad, "
+            f"slack <= {t['slack_m'] * 1e3:.1f} mm"
+        )
     print(
         f"  agreement with the one-state (coal) test: both valid {a['both_valid']}, both invalid "
         f"{a['both_invalid']}, batched valid where coal collides {a['batched_valid_coal_invalid']}"
@@ -236,7 +265,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.states < 1:
         ap.error("--states must be >= 1")
     if args.json:
-        check_output_path(args.json, "--json")
+        try:
+            check_output_path(args.json, "--json")
+        except ToolkitError as exc:
+            ap.error(str(exc))
     import torch
 
     torch.set_num_threads(1)

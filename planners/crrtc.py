@@ -14,6 +14,13 @@ Steering (``steer``, the planner's space in `planners.plan`):
   fails projection or validity or stops making progress. It needs a projector that moves the arm
   (``dls``, ``handshake``): the ``analytic`` one holds the arm and undoes every robot step.
 
+Edge checks (``edge_check``): ``single`` checks each chart waypoint with the one-state test as it is
+made; ``batched`` makes a chunk of waypoints first (they do not depend on the checks: a check only
+decides where the edge stops) and checks them in one `toolkit.batched_validity` batch, keeping the
+prefix before the first invalid one, with the projection counts of the waypoints kept (and the
+failing one), so both give the same edges, counts and plans. Chunks start at `EDGE_CHUNK`
+waypoints and double up to `EDGE_CHUNK_MAX`. Joint steering checks one by one in both.
+
 Steering also stops at the search's time limit, so that the search ends within one projection of
 it (a connection toward a far target can otherwise run for seconds of short projected steps).
 
@@ -25,19 +32,25 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
+from itertools import islice, takewhile
 
 import numpy as np
 
 from planners.checker_mode import CHECKER_MODES, StateChecker, checker_mode
 from planners.result import SearchResult
 from toolkit import ArgumentError, CoupledSystem, UnknownNameError
+from toolkit.batched_validity import batched_validity
 from toolkit.projectors import AnalyticProjector, Projector
 from toolkit.validity import MemoizedValidity, ValidityChecker
 
 TWO_PI = 2.0 * np.pi
 STEER_NAMES: tuple[str, ...] = ("chart", "joint")
 SAMPLER_NAMES: tuple[str, ...] = ("human", "robot")
+EDGE_CHECKS: tuple[str, ...] = ("single", "batched")
+EDGE_CHUNK = 8  # waypoints in the first batch of a chart edge's batched check
+EDGE_CHUNK_MAX = 64  # ... doubling up to this
 
 
 @dataclass(frozen=True)
@@ -55,6 +68,8 @@ class CRRTConnectOptions:
         checker_mode: How a learned checker takes part: ``off``, ``filter``, ``learned`` or
             ``bias`` (see `planners.checker_mode`).
         bias_candidates: Candidates per extension in ``bias`` mode.
+        edge_check: How chart edges are checked: ``single`` (each waypoint as it is made) or
+            ``batched`` (chunks of waypoints in one batch); the same plans either way.
     """
 
     sampler: str = "human"
@@ -66,8 +81,11 @@ class CRRTConnectOptions:
     root_bias_sigma_rad: float = 0.3
     checker_mode: str = "off"
     bias_candidates: int = 5
+    edge_check: str = "single"
 
     def __post_init__(self) -> None:
+        if self.edge_check not in EDGE_CHECKS:
+            raise UnknownNameError("edge check", self.edge_check, EDGE_CHECKS)
         if self.checker_mode not in CHECKER_MODES:
             raise UnknownNameError("checker mode", self.checker_mode, CHECKER_MODES)
         if self.sampler not in SAMPLER_NAMES:
@@ -135,7 +153,8 @@ class CRRTConnect:
 
     Raises:
         UnknownNameError: an unknown steering.
-        ArgumentError: ``joint`` steering with the ``analytic`` projector (it cannot move).
+        ArgumentError: ``joint`` steering with the ``analytic`` projector (it cannot move), or
+            ``edge_check`` ``batched`` with a validity checker that is not the system's.
     """
 
     def __init__(
@@ -163,6 +182,14 @@ class CRRTConnect:
         self.steer = steer
         self.validity = system.validity if validity is None else validity
         self.options = options if options is not None else CRRTConnectOptions()
+        if self.options.edge_check == "batched" and (
+            getattr(self.validity, "checker", self.validity) is not system.validity
+        ):
+            raise ArgumentError(
+                "validity",
+                "edge_check 'batched' checks edges with the system's own test, but this "
+                "validity checker is not the system's (nor a MemoizedValidity of it)",
+            )
         self.mode = checker_mode(
             self.options.checker_mode, checker, bias_candidates=self.options.bias_candidates
         )
@@ -195,24 +222,51 @@ class CRRTConnect:
     def _steer_chart(
         self, start: np.ndarray, target: np.ndarray, max_dist: float
     ) -> list[np.ndarray]:
-        """Waypoints from ``start`` toward ``target``'s arm angles, at most ``max_dist`` away.
+        """Waypoints from ``start`` toward ``target``'s arm angles, at most ``max_dist`` away,
+        up to the first invalid one (see `_chart_waypoints`; checked as ``edge_check`` says)."""
+        waypoints = self._chart_waypoints(start, target, max_dist)
+        if self.mode.judges_edges:
+            return self.mode.edge(list(waypoints))
+        if self.options.edge_check == "single":
+            return list(takewhile(self.valid, waypoints))
+        checker = batched_validity(self.system)
+        out: list[np.ndarray] = []
+        chunk = EDGE_CHUNK
+        while True:
+            made, counts = [], []
+            for x in islice(waypoints, chunk):
+                made.append(x)
+                counts.append((self.projection_calls, self.projection_successes))
+            if not made:
+                return out
+            valid = checker.check(np.array(made)).valid
+            if not valid.all():
+                bad = int(np.argmin(valid))
+                self.projection_calls, self.projection_successes = counts[bad]
+                return out + made[:bad]
+            out += made
+            chunk = min(2 * chunk, EDGE_CHUNK_MAX)
+
+    def _chart_waypoints(
+        self, start: np.ndarray, target: np.ndarray, max_dist: float
+    ) -> Iterator[np.ndarray]:
+        """Waypoints from ``start`` toward ``target``'s arm angles, at most ``max_dist`` away,
+        each made from the one before (unchecked: the caller stops where it finds one invalid).
 
         The arm moves on the straight line in ``q_H``; the step along it adapts so that no
         joint (robot included) moves more than a waypoint step: a step that would is retried
         shorter, and the next step is sized from the last one's robot-to-arm motion ratio.
         """
         h = self.options.waypoint_step_rad
-        learned = self.mode.judges_edges
         d = target[6:] - start[6:]
         dist = float(np.abs(d).max())
         if dist == 0.0:
-            return []
+            return
         t_end = min(1.0, max_dist / dist)
         dt_max = h / dist
         dt_min = dt_max / 2.0**self.options.max_bisections
         dt = dt_max
         t = 0.0
-        out: list[np.ndarray] = []
         cur = start
         while t < t_end and not self._out_of_time():
             t_try = min(t + dt, t_end)
@@ -220,22 +274,19 @@ class CRRTConnect:
             self.projection_calls += 1
             q_R, _ = self._analytic.robot_for_arm(q_H, cur[:6])
             if q_R is None:
-                break
+                return
             self.projection_successes += 1
             move = float(np.abs(q_R - cur[:6]).max())
             if move > h:
                 if dt <= dt_min:
-                    break  # the robot jumps however short the step: a branch change
+                    return  # the robot jumps however short the step: a branch change
                 dt = max(dt_min, dt * 0.8 * h / move)
                 continue
             x = np.concatenate([q_R, q_H])
-            if not learned and not self.valid(x):
-                break
-            out.append(x)
+            yield x
             cur = x
             t = t_try
             dt = min(dt_max, 2.0 * dt, dt * 0.9 * h / max(move, 1e-12))
-        return self.mode.edge(out)
 
     def project_sample(self, target: np.ndarray, near: np.ndarray) -> np.ndarray | None:
         """Project a sample onto the manifold, the robot on the branch nearest ``near``."""

@@ -6,12 +6,14 @@ points, checked pairs) are extracted once from `toolkit.CoupledModel` (its ``tre
 (`NumpyKinematics`, `NumpyDistances`); PyTorch, differentiable (`TorchKinematics`,
 `TorchDistances`, imported from their modules so that ``import toolkit`` does not load torch);
 CasADi, symbolic (`toolkit.geometry.casadi_kinematics`). The log maps (`lie`) and primitive
-distances (`primitives`) are written once for all of them (`ops`).
+distances (`primitives`) are written once for all of them (`ops`). `PairTable` tabulates the exact
+distance of the robot self-pairs two joints apart over their two angles.
 """
 
 from toolkit.geometry.collision_set import Body, CollisionSet, PairSpec
 from toolkit.geometry.numpy_distances import NumpyDistances
 from toolkit.geometry.numpy_kinematics import IKResult, NumpyKinematics
+from toolkit.geometry.pair_table import PairTable, build_pair_table
 from toolkit.geometry.tree import FrameSpec, KinematicTree, joint_axis
 
 __all__ = [
@@ -23,5 +25,7 @@ __all__ = [
     "NumpyDistances",
     "NumpyKinematics",
     "PairSpec",
+    "PairTable",
+    "build_pair_table",
     "joint_axis",
 ]

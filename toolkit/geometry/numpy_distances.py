@@ -12,6 +12,12 @@ exact shapes. Per primitive pair:
 A pair's distance is the smallest over its primitive pairs. Since the bounding bodies contain the
 real ones, it never exceeds coal's; it is negative inside. With a cutoff, primitive pairs whose
 bounding spheres are farther apart than it keep that cheap lower bound instead (`clearance`).
+
+The other way round, `witness_distance` bounds from above the distance of a body to a solid
+primitive (an obstacle, an arm capsule, the gripper cylinder): points on the body (on a mesh's
+triangles, a round body's axis less its radius, a cylinder's surface) are measured with the
+primitive's exact signed distance, and the smallest is at least the bodies' distance (negative
+where a point is inside the primitive).
 """
 
 from __future__ import annotations
@@ -23,7 +29,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from toolkit.geometry.collision_set import ROUND, Body, CollisionSet
+from toolkit.geometry.collision_set import ROUND, Body, CollisionSet, farthest_points
 from toolkit.geometry.lie import dot
 from toolkit.geometry.numpy_kinematics import NumpyKinematics
 from toolkit.geometry.ops import NUMPY
@@ -32,12 +38,29 @@ from toolkit.geometry.primitives import segment_distance, signed_distance
 if TYPE_CHECKING:
     from toolkit.model import CoupledModel
 
+WITNESS_POINTS = 12  # points per body in `witness_distance`
+Poses = dict[int, tuple[np.ndarray, np.ndarray]]  # joint id -> (R (N, 3, 3), p (N, 3)) [m]
 
-def _sdf(o: Body, c: np.ndarray) -> np.ndarray:
-    """Signed distance [m] of points ``c`` (3, ...) (component-major) to a fixed obstacle."""
+
+def _rows_of(poses: Poses, joint: int, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A joint's poses at ``rows`` (identity for the world, joint 0)."""
+    if joint == 0:
+        return np.broadcast_to(np.eye(3), (len(rows), 3, 3)), np.zeros((len(rows), 3))
+    R, p = poses[joint]
+    return R[rows], p[rows]
+
+
+def _aligned(o: Body) -> bool:
+    """Whether an obstacle's frame has the world's axes."""
+    return bool(np.allclose(o.placement[:3, :3], np.eye(3), rtol=0.0, atol=1e-15))
+
+
+def _sdf(o: Body, c: np.ndarray, aligned: bool | None = None) -> np.ndarray:
+    """Signed distance [m] of points ``c`` (3, ...) (component-major, in the body's joint frame:
+    the world for an obstacle) to a primitive body (``aligned``: `_aligned` of it, if known)."""
     R, p = o.placement[:3, :3], o.placement[:3, 3]
     rel = [c[k] - p[k] for k in range(3)]
-    if np.allclose(R, np.eye(3), rtol=0.0, atol=1e-15):
+    if _aligned(o) if aligned is None else aligned:
         q = rel
     else:  # q = R^T (c - p)
         q = [R[0, i] * rel[0] + R[1, i] * rel[1] + R[2, i] * rel[2] for i in range(3)]
@@ -79,8 +102,10 @@ class NumpyDistances:
             int(j): np.flatnonzero(self._cap_joint == j) for j in sorted(set(self._cap_joint))
         }
         self.obstacles = tuple(b for b in bodies if b.obstacle)
+        self._aligned = tuple(_aligned(o) for o in self.obstacles)
         self._build_spheres(sphere_spacing)
         self._build_pairs()
+        self._build_witnesses()
 
     @classmethod
     def from_model(cls, model: CoupledModel) -> NumpyDistances:
@@ -152,11 +177,63 @@ class NumpyDistances:
         # bounding sphere radius of each round obstacle
         self._obs_bound_r = np.array([o.size[0] + o.size[1] for o in self.obstacles])
 
+    def _build_witnesses(self) -> None:
+        """Per pair with a solid primitive (an obstacle, an arm capsule, the gripper cylinder)
+        that is not two round bodies: the other body's joint, points on it (its joint frame),
+        what they lose (a round body's radius), and the primitive."""
+        bodies = self.collision_set.bodies
+        self._witness: dict[int, tuple] = {}
+        for k, pair in enumerate(self.collision_set.pairs):
+            a, b = bodies[pair.first], bodies[pair.second]
+            if (a.shape in ROUND and b.shape in ROUND) or a.shape == b.shape == "mesh":
+                continue
+            # the primitive: the obstacle, else the one that is not a mesh, else the unround one
+            solid_b = b.obstacle or a.shape == "mesh" or (not a.obstacle and a.shape in ROUND)
+            body, solid = (a, b) if solid_b else (b, a)
+            points = farthest_points(body.points, WITNESS_POINTS)
+            centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
+            reach = float(np.linalg.norm(points - centre, axis=1).max())
+            item = (body.joint, points.T.copy(), body.radius_m, solid, _aligned(solid))
+            self._witness[k] = (*item, centre, reach)
+
+    @property
+    def witness_pairs(self) -> tuple[int, ...]:
+        """The pairs `witness_distance` bounds (those with a solid primitive, but for two round
+        bodies, whose exact distance is known)."""
+        return tuple(self._witness)
+
     # -- evaluation ------------------------------------------------------------------------------
-    def _segments3(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def poses(self, x: np.ndarray) -> Poses:
+        """World poses of the joints that carry capsules, for ``x`` (N, 10)."""
+        return self.kinematics.walk(np.atleast_2d(np.asarray(x, dtype=float)), self._joints)
+
+    def witness_distance(
+        self, poses: Poses, pair: int, rows: np.ndarray, cutoff_m: float = math.inf
+    ) -> np.ndarray:
+        """An upper bound (M,) [m] on the distance of a `witness_pairs` pair at states ``rows``
+        of ``poses``: the smallest exact signed distance of one body's points to the other, a
+        solid primitive, less the first's radius (negative: the two overlap). Where that is at
+        least ``cutoff_m`` (by the points' bounding sphere), +inf instead."""
+        joint, points, radius, solid, aligned, centre, reach = self._witness[pair]
+        R, p = _rows_of(poses, joint, rows)
+        if solid.joint:  # into the moving primitive's joint frame
+            Rs, ps = _rows_of(poses, solid.joint, rows)
+            RsT = np.swapaxes(Rs, 1, 2)
+            R, p = RsT @ R, np.einsum("nij,nj->ni", RsT, p - ps)
+        out = np.full(len(rows), np.inf)
+        c = np.einsum("nij,j->in", R, centre) + p.T  # (3, M)
+        near = np.flatnonzero(_sdf(solid, c, aligned) - reach - radius < cutoff_m)
+        if len(near):
+            world = R[near] @ points + p[near][:, :, None]  # (m, 3, K)
+            out[near] = _sdf(solid, world.transpose(1, 0, 2), aligned).min(axis=1) - radius
+        return out
+
+    def _segments3(
+        self, x: np.ndarray, poses: Poses | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """World end points of every capsule's segment, as (3, C, N) arrays [m]."""
         x = np.atleast_2d(np.asarray(x, dtype=float))
-        poses = self.kinematics.walk(x, self._joints)
+        poses = self.poses(x) if poses is None else poses
         n = x.shape[0]
         A = np.empty((3, len(self._cap_r), n))
         B = np.empty_like(A)
@@ -193,7 +270,9 @@ class NumpyDistances:
         A, B = self.capsule_segments(x)
         return np.concatenate([A, B], axis=1)
 
-    def _pair_distances_t(self, x: np.ndarray, cutoff_m: float = math.inf) -> np.ndarray:
+    def _pair_distances_t(
+        self, x: np.ndarray, cutoff_m: float = math.inf, poses: Poses | None = None
+    ) -> np.ndarray:
         """Distances (P, N) [m], pairs first.
 
         Per primitive pair and state, a lower bound from bounding spheres (the capsule's, and the
@@ -201,7 +280,7 @@ class NumpyDistances:
         where it is below ``cutoff_m`` is the exact distance computed, elsewhere the bound (then
         at least ``cutoff_m``, and never above the exact value) is returned.
         """
-        A, B = self._segments3(x)
+        A, B = self._segments3(x, poses)
         n = A.shape[2]
         mid = 0.5 * (A + B)
         Rb = self._bound_r
@@ -235,26 +314,30 @@ class NumpyDistances:
             for o in np.unique(self._cb[:, 1]):
                 items = np.flatnonzero(self._cb[:, 1] == o)
                 caps = self._cb[items, 0]
-                obstacle = self.obstacles[o]
-                d[items] = _sdf(obstacle, mid[:, caps]) - self._cover_bound_r[caps][:, None]
+                obstacle, aligned = self.obstacles[o], self._aligned[o]
+                d[items] = (
+                    _sdf(obstacle, mid[:, caps], aligned) - self._cover_bound_r[caps][:, None]
+                )
                 near = np.nonzero(d[items] < cutoff_m)
                 if near[0].size:
                     k, s = caps[near[0]], near[1]
                     a, ab = A[:, k, s], B[:, k, s] - A[:, k, s]  # (3, M)
                     t = self._sphere_t[k].T  # (S_max, M)
                     centres = a[:, None, :] + t[None] * ab[:, None, :]
-                    exact = (_sdf(obstacle, centres) - self._sphere_r[k]).min(axis=0)
+                    exact = (_sdf(obstacle, centres, aligned) - self._sphere_r[k]).min(axis=0)
                     d[items[near[0]], near[1]] = exact
             rows.append(d)
         d = np.concatenate(rows, axis=0)[self._order]
         return np.minimum.reduceat(d, self._pair_start, axis=0)
 
-    def pair_distances(self, x: np.ndarray, cutoff_m: float = math.inf) -> np.ndarray:
+    def pair_distances(
+        self, x: np.ndarray, cutoff_m: float = math.inf, poses: Poses | None = None
+    ) -> np.ndarray:
         """Distance (N, P) [m] of each collision pair, in `CollisionSet.pairs` order.
 
-        ``cutoff_m``: see `clearance`.
+        ``cutoff_m``: see `clearance`; ``poses``: `poses` of ``x``, if already known.
         """
-        return self._pair_distances_t(x, cutoff_m).T
+        return self._pair_distances_t(x, cutoff_m, poses).T
 
     def clearance(
         self, x: np.ndarray, cutoff_m: float = math.inf, pairs: np.ndarray | None = None
