@@ -69,8 +69,8 @@ class LearnedChecker:
         return arr
 
     def probability(self, x: np.ndarray) -> np.ndarray:
-        """Predicted validity probability (N,) of states (N, 10)."""
-        return self.net.predict(self._as_batch(x))[0]
+        """Predicted validity probability (N,) of states (N, 10) (the classifier alone)."""
+        return self.net.probability(self._as_batch(x))
 
     def residuals(self, x: np.ndarray) -> np.ndarray:
         """Predicted (log10 pos [m], log10 rot [rad], min distance [m], ROM margin [rad]) (N, 4)."""

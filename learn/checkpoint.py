@@ -13,6 +13,7 @@ from typing import Any
 
 import torch
 
+from learn.fast_distances import FastDistances
 from learn.model import DISTANCE_KINDS, CheckerNet, NetConfig
 from learn.train import TrainConfig, TrainResult
 from toolkit import CheckpointError
@@ -157,7 +158,9 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         if payload.get("kinematics"):
             structure = json.loads(payload["kinematics"])
             kin = TorchKinematics.from_state_dict(structure, sd, "kinematics.")
-        if config.features in DISTANCE_KINDS:
+        if config.features == "fast":
+            dist = FastDistances.from_state_dict(sd, "distances.")
+        elif config.features in DISTANCE_KINDS:
             dist = TorchDistances.from_state_dict(sd, "distances.")
         net_config = NetConfig(config.hidden, config.dropout, config.features)
         net = CheckerNet(lo.numpy(), hi.numpy(), net_config, kin, dist)

@@ -229,11 +229,16 @@ class Dataset:
         cat = {k: np.concatenate([getattr(p, k) for p in parts]) for k in ARRAYS}
         return Dataset(
             **cat,
-            scene="+".join(p.scene for p in parts),
+            scene="+".join(dict.fromkeys(p.scene for p in parts)),  # one scene: its name
             seed=parts[0].seed,
             x_lower=parts[0].x_lower,
             x_upper=parts[0].x_upper,
-            stats={p.scene: p.stats for p in parts},
+            stats={
+                p.scene
+                if [q.scene for q in parts].count(p.scene) == 1
+                else f"{p.scene}#{i}": p.stats
+                for i, p in enumerate(parts)
+            },
         )
 
 

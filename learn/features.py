@@ -3,7 +3,7 @@
 The geometry itself is computed by the PyTorch backend of `toolkit.geometry`
 (`TorchKinematics`, `TorchDistances`); this module only turns it into features, and builds the
 `TorchDistances` of the batched validity test's conservative model (`capsule_distances`) for the
-cheap ``capsule`` features.
+cheap ``capsule`` features; the ``fast`` features' geometry is `learn.fast_distances`.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
+from learn.fast_distances import FastDistances
 from toolkit.geometry.collision_set import ROUND
 from toolkit.geometry.numpy_distances import NumpyDistances
 from toolkit.geometry.torch_distances import KINDS, TorchDistances
@@ -24,6 +25,7 @@ if TYPE_CHECKING:
 
 CONTACT_FEATURES = 38  # width of `contact_features`
 CAPSULE_PAIRS = 24  # collision pairs the ``capsule`` features measure (`informative_pairs`)
+FAST_PAIRS = 28  # collision pairs the ``fast`` features measure by capsules (besides tables)
 DISTANCE_SCALES_M: tuple[tuple[float, float], ...] = ((-0.1, 0.3), (-0.03, 0.03), (-0.005, 0.005))
 
 
@@ -45,6 +47,61 @@ def contact_features(
     log_p = torch.log10(torch.linalg.norm(dp, dim=1, keepdim=True) + 1e-6)
     log_r = torch.log10(torch.linalg.norm(w, dim=1, keepdim=True) + 1e-6)
     return torch.cat([origins.reshape(len(x), -1) * 10.0, dp * 100.0, w, log_p, log_r], dim=1)
+
+
+def fast_features(
+    kin: TorchKinematics, distances: FastDistances, x: torch.Tensor, z: torch.Tensor
+) -> torch.Tensor:
+    """The ``fast`` network inputs of states ``x`` (N, 10) [rad], in float32, as a transposed
+    view (N, `fast_feature_count`): ``z`` (N, k), then sin and cos of the joint angles (20),
+    `contact_features` (38), the world positions of the capsule model's segment ends (in
+    decimetres) and `distance_features` of the pair distances of ``distances`` (a
+    `FastDistances`). Computed components first (every array (..., N)), so that each op runs
+    over contiguous rows of the batch."""
+    x = x.to(torch.float32)
+    rot, pos = kin.frames(x)  # (3, 3, J + 1, N), (3, J + 1, N)
+    Rg, pg = kin.grasp_frames(rot, pos)  # (3, 3, 2, N), (3, 2, N)
+    d, ends = distances(x, rot, pos)
+    dp = pg[:, 1] - pg[:, 0]  # (3, N)
+    Rr, Rh = Rg[:, :, 0], Rg[:, :, 1]
+
+    def rel(i: int, j: int) -> torch.Tensor:  # (R_r^T R_h)[i, j]
+        return Rr[0, i] * Rh[0, j] + Rr[1, i] * Rh[1, j] + Rr[2, i] * Rh[2, j]
+
+    w = 0.5 * torch.stack([rel(2, 1) - rel(1, 2), rel(0, 2) - rel(2, 0), rel(1, 0) - rel(0, 1)])
+    logs = [
+        torch.log10((v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt() + 1e-6)[None] for v in (dp, w)
+    ]
+    xt = x.T
+    rows = [
+        z.T.to(torch.float32),
+        torch.sin(xt),
+        torch.cos(xt),
+        pos[:, 1:].transpose(0, 1).reshape(-1, len(x)) * 10.0,  # joint origins, joint-major
+        dp * 100.0,
+        w,
+        *logs,
+        ends * 10.0,
+    ]
+    d = torch.cat([d, _min_rows(d)])  # the pairs, and their minimum
+    for low, high in DISTANCE_SCALES_M:  # as `distance_features`, a row per pair
+        half = 0.5 * (high - low)
+        rows.append((d.clamp(low, high) - (low + half)) / half)
+    return torch.cat(rows, dim=0).T
+
+
+def _min_rows(d: torch.Tensor) -> torch.Tensor:
+    """The minimum (1, N) over the rows of ``d`` (P, N), by elementwise minima (a reduction
+    over the first axis runs several times slower)."""
+    out = d[0]
+    for row in d[1:]:
+        out = torch.minimum(out, row)
+    return out[None]
+
+
+def fast_feature_count(distances: FastDistances) -> int:
+    """Width of `fast_features` with ``distances`` (without ``z``)."""
+    return 20 + CONTACT_FEATURES + distances.end_count + distance_feature_count(distances.pairs)
 
 
 def distance_features(distances: torch.Tensor) -> torch.Tensor:
@@ -147,6 +204,19 @@ def informative_pairs(
     near = (distances.pair_distances(x, cutoff_m=near_m) < near_m).mean(axis=0)
     order = np.argsort(-near, kind="stable")[:count]
     return sorted(int(k) for k in order)
+
+
+def fast_features_of(
+    model: CoupledModel, x_valid: np.ndarray, count: int = FAST_PAIRS
+) -> FastDistances:
+    """The ``fast`` features' distances for ``model``: the ``count`` pairs most often near
+    contact in valid states ``x_valid`` (N, 10) (`informative_pairs`: the pairs whose contact
+    bounds the valid set), and every robot self-pair that a table can hold
+    (`FastDistances.from_model`)."""
+    distances = NumpyDistances.from_model(model)
+    return FastDistances.from_model(
+        model, informative_pairs(distances, x_valid, count), tables=True
+    )
 
 
 def capsule_features_of(

@@ -10,11 +10,14 @@ import numpy as np
 import torch
 from torch import nn
 
+from learn.fast_distances import FastDistances
 from learn.features import (
     CONTACT_FEATURES,
     contact_features,
     distance_feature_count,
     distance_features,
+    fast_feature_count,
+    fast_features,
 )
 from toolkit.geometry.torch_distances import TorchDistances
 from toolkit.geometry.torch_kinematics import TorchKinematics
@@ -27,8 +30,9 @@ RESIDUAL_TARGETS: tuple[str, ...] = (
 )
 
 
-FEATURES: tuple[str, ...] = ("capsule", "contact", "distance", "joints")
-DISTANCE_KINDS: tuple[str, ...] = ("capsule", "distance")  # the features with pair distances
+FEATURES: tuple[str, ...] = ("capsule", "contact", "distance", "fast", "joints")
+DISTANCE_KINDS: tuple[str, ...] = ("capsule", "distance", "fast")  # features with pair distances
+FAST_BATCH = 2048  # states per batch of `CheckerNet.probability` with ``fast`` features
 
 
 @dataclass(frozen=True)
@@ -44,7 +48,11 @@ class NetConfig:
             every collision pair at three scales (see `learn.features.distance_features`);
             ``capsule``: those plus the same scales of the batched validity test's conservative
             distances of the pairs most often near contact (`learn.features.capsule_distances`:
-            cheaper, and never above coal's). All but ``joints`` are single-scene checkers.
+            cheaper, and never above coal's); ``fast``: the joint angles, their sines and
+            cosines, the contact features, the world positions of the capsule model's segment
+            ends and the scales of cheap pair distances (`learn.fast_distances`: capsules, and
+            exact tables of the robot's self-pairs), all in float32 (`learn.features.
+            fast_features`). All but ``joints`` are single-scene checkers.
     """
 
     hidden: tuple[int, ...] = (128, 128, 64)
@@ -116,7 +124,7 @@ class CheckerNet(nn.Module):
         x_upper: np.ndarray,
         config: NetConfig,
         kinematics: TorchKinematics | None = None,
-        distances: TorchDistances | None = None,
+        distances: TorchDistances | FastDistances | None = None,
         generator: torch.Generator | None = None,
     ) -> None:
         super().__init__()
@@ -130,8 +138,12 @@ class CheckerNet(nn.Module):
         self.normalizer = Normalizer(x_lower, x_upper)
         self.kinematics = kinematics
         self.distances = distances
+        if (config.features == "fast") != isinstance(distances, FastDistances):
+            raise ValueError("fast features need FastDistances, others TorchDistances")
         n_in = 10 + (CONTACT_FEATURES if kinematics is not None else 0)
         n_in += distance_feature_count(distances.pairs) if distances is not None else 0
+        if isinstance(distances, FastDistances):
+            n_in = 10 + fast_feature_count(distances)
         self.classifier = mlp(n_in, 1, config, generator)
         self.regressor = mlp(n_in, len(RESIDUAL_TARGETS), config, generator)
         self.register_buffer("target_mean", torch.zeros(len(RESIDUAL_TARGETS)))
@@ -143,6 +155,8 @@ class CheckerNet(nn.Module):
         z = self.normalizer(x).to(dtype)
         if self.kinematics is None:
             return z
+        if isinstance(self.distances, FastDistances):
+            return fast_features(self.kinematics, self.distances, x, z).to(dtype)
         x64 = x.to(torch.float64)
         poses = self.kinematics.poses(x64)
         parts = [z, contact_features(self.kinematics, x64, poses).to(dtype)]
@@ -166,13 +180,16 @@ class CheckerNet(nn.Module):
         """Predicted residuals in their units (see `RESIDUAL_TARGETS`), differentiable."""
         return self.unstandardise(self.regressor(self.inputs(x)))
 
-    def probability(self, x: np.ndarray, batch: int = 8192) -> np.ndarray:
+    def probability(self, x: np.ndarray, batch: int | None = None) -> np.ndarray:
         """Validity probabilities (N,) of states ``x`` (N, 10) [rad], the classifier alone (the
-        residual head is not evaluated), in evaluation mode."""
+        residual head is not evaluated), in evaluation mode, in batches of ``batch`` states
+        (default: `FAST_BATCH` for ``fast`` features, whose many small tensor ops run fastest
+        when a batch's arrays stay in cache, else 8192)."""
+        batch = batch or (FAST_BATCH if self.config.features == "fast" else 8192)
         if self.training:
             self.eval()
         probs = []
-        with torch.no_grad():
+        with torch.inference_mode():
             for i in range(0, len(x), batch):
                 z = self.inputs(torch.as_tensor(x[i : i + batch], dtype=torch.float64))
                 probs.append(torch.sigmoid(self.classifier(z).squeeze(-1)).numpy())

@@ -19,7 +19,8 @@ from torch import nn
 from tqdm import tqdm
 
 from learn.dataset import Dataset
-from learn.features import capsule_features_of
+from learn.fast_distances import FastDistances
+from learn.features import CAPSULE_PAIRS, FAST_PAIRS, capsule_features_of, fast_features_of
 from learn.metrics import evaluate, recall_threshold, roc_curve, sweep_f1_threshold
 from learn.model import CheckerNet, NetConfig
 from toolkit import CoupledSystem
@@ -42,6 +43,11 @@ class TrainConfig:
         max_fpr: FPR cap of the F1 threshold sweep.
         residual_weight: Weight of the residual predictor's loss (0 trains the classifier only).
         hidden, dropout, features: Architecture (`NetConfig`).
+        pairs: Collision pairs the ``capsule`` and ``fast`` features measure by the capsule
+            model (`learn.features.informative_pairs`); ``None``: the kind's default
+            (`CAPSULE_PAIRS`, `FAST_PAIRS`).
+        lr_decay: Decay the learning rate to zero over the epochs (cosine), for the sharp
+            boundaries the ``fast`` features resolve; ``None``: for ``fast`` features only.
         seed: Seed of the split, the initialisation, the dropout masks and the batches.
     """
 
@@ -58,12 +64,16 @@ class TrainConfig:
     dropout: float = 0.05
     features: str = "joints"
     seed: int = 0
+    pairs: int | None = None
+    lr_decay: bool | None = None
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1 or not 0 < self.val_fraction < 1:
             raise ValueError("epochs and batch_size must be >= 1 and val_fraction in (0, 1)")
         if not self.lr > 0 or self.weight_decay < 0:
             raise ValueError("lr must be positive and weight_decay non-negative")
+        if self.pairs is not None and self.pairs < 1:
+            raise ValueError(f"pairs must be >= 1, got {self.pairs}")
 
 
 @dataclass
@@ -85,8 +95,8 @@ class TrainResult:
 
 
 def scene_features(
-    data: Dataset, features: str
-) -> tuple[TorchKinematics | None, TorchDistances | None]:
+    data: Dataset, features: str, pairs: int | None = None
+) -> tuple[TorchKinematics | None, TorchDistances | FastDistances | None]:
     """The scene-specific feature modules that ``features`` needs for ``data`` (kinematics for
     contact and distance features, collision geometry for distance features)."""
     if features == "joints":
@@ -99,7 +109,9 @@ def scene_features(
     if features == "distance":
         dist = TorchDistances.from_collision_set(model.collision_set)
     elif features == "capsule":
-        dist = capsule_features_of(model, data.x)
+        dist = capsule_features_of(model, data.x, pairs or CAPSULE_PAIRS)
+    elif features == "fast":
+        dist = fast_features_of(model, data.x[data.valid], pairs or FAST_PAIRS)
     return kin, dist
 
 
@@ -122,7 +134,7 @@ def train(data: Dataset, config: TrainConfig, progress: bool = True) -> TrainRes
     perm = np.random.default_rng(config.seed).permutation(len(data))
     n_val = max(1, round(config.val_fraction * len(data)))
     train_idx, val_idx = perm[n_val:], perm[:n_val]
-    kin, dist = scene_features(data, config.features)
+    kin, dist = scene_features(data, config.features, config.pairs)
     net_config = NetConfig(config.hidden, config.dropout, config.features)
     net_gen = torch.Generator().manual_seed(config.seed)  # initialisation, then dropout masks
     net = CheckerNet(data.x_lower, data.x_upper, net_config, kin, dist, generator=net_gen)
@@ -140,6 +152,8 @@ def train(data: Dataset, config: TrainConfig, progress: bool = True) -> TrainRes
     bce = nn.BCEWithLogitsLoss(pos_weight=torch.tensor(pos_weight))
     opt = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     batch_gen = torch.Generator().manual_seed(config.seed)
+    decay = config.features == "fast" if config.lr_decay is None else config.lr_decay
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(opt, config.epochs) if decay else None
     history: list[float] = []
     for _ in tqdm(range(config.epochs), desc="train", unit="epoch", disable=not progress):
         net.train()
@@ -154,6 +168,8 @@ def train(data: Dataset, config: TrainConfig, progress: bool = True) -> TrainRes
             opt.step()
             total += float(loss.detach()) * len(b)
         history.append(total / len(Z))
+        if schedule is not None:
+            schedule.step()
     train_time = time.perf_counter() - t0
     probs, _ = net.predict(data.x[val_idx])
     labels = data.valid[val_idx]

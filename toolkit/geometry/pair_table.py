@@ -41,7 +41,7 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import coal
 import numpy as np
@@ -134,11 +134,34 @@ def _chain(model: CoupledModel, joint_a: int, joint_b: int) -> tuple[int, int, i
     return None
 
 
-def tabulable(model: CoupledModel, pair: int) -> bool:
-    """Whether pair ``pair`` is two meshes two joints apart (so a `PairTable` can hold it)."""
+def two_joint_pair(model: CoupledModel, pair: int) -> bool:
+    """Whether pair ``pair``'s bodies are two joints apart on one chain (their distance then
+    depends on two angles only: `tabulate` can hold it)."""
     cs = model.collision_set
     a, b = (cs.bodies[k] for k in (cs.pairs[pair].first, cs.pairs[pair].second))
-    return a.shape == b.shape == "mesh" and _chain(model, a.joint, b.joint) is not None
+    return _chain(model, a.joint, b.joint) is not None
+
+
+def tabulable(model: CoupledModel, pair: int) -> bool:
+    """Whether pair ``pair`` is two meshes two joints apart (so a `PairTable` can bound it)."""
+    cs = model.collision_set
+    a, b = (cs.bodies[k] for k in (cs.pairs[pair].first, cs.pairs[pair].second))
+    return a.shape == b.shape == "mesh" and two_joint_pair(model, pair)
+
+
+def _relative(model: CoupledModel, pair: int) -> tuple[Any, ...]:
+    """What `_tabulate` needs of a `two_joint_pair`: the coal geometries of body A (on the
+    ancestor joint ``i``) and B, and in A's frame ``k``'s joint placement (angles zero), ``j``'s
+    in ``k``'s and B's in ``j``'s, and the two joint axes."""
+    cs, tree = model.collision_set, model.tree
+    ga, gb = cs.pairs[pair].first, cs.pairs[pair].second  # body index == geometry index
+    i, k, j = _chain(model, cs.bodies[ga].joint, cs.bodies[gb].joint)
+    if cs.bodies[ga].joint != i:
+        ga, gb = gb, ga
+    objs = model.geom_model.geometryObjects
+    Ak = np.round(np.linalg.inv(cs.bodies[ga].placement) @ tree.placements[k - 1], 12)
+    Jj, PB = tree.placements[j - 1], cs.bodies[gb].placement
+    return objs[ga].geometry, objs[gb].geometry, Ak, Jj, PB, tree.axes[k - 1], tree.axes[j - 1]
 
 
 def table_columns(model: CoupledModel, pair: int) -> tuple[int, int]:
@@ -160,17 +183,7 @@ def build_pair_table(model: CoupledModel, pair: int, nodes: int = NODES) -> Pair
         raise ArgumentError("pair", f"{model.pairs[pair]} is not two meshes two joints apart")
     if nodes < 64:
         raise ArgumentError("nodes", f"must be at least 64, got {nodes}")
-    cs, tree = model.collision_set, model.tree
-    ga, gb = cs.pairs[pair].first, cs.pairs[pair].second  # body index == geometry index
-    i, k, j = _chain(model, cs.bodies[ga].joint, cs.bodies[gb].joint)
-    if cs.bodies[ga].joint != i:
-        ga, gb = gb, ga
-    objs = model.geom_model.geometryObjects
-    geo_a, geo_b = objs[ga].geometry, objs[gb].geometry
-    # everything in A's mesh frame: k's joint frame there (angles zero), j's in k's, B's in j's
-    Ak = np.round(np.linalg.inv(cs.bodies[ga].placement) @ tree.placements[k - 1], 12)
-    Jj, PB = tree.placements[j - 1], cs.bodies[gb].placement
-    uk, uj = tree.axes[k - 1], tree.axes[j - 1]
+    geo_a, geo_b, Ak, Jj, PB, uk, uj = _relative(model, pair)
     va, vb = np.asarray(geo_a.vertices()), np.asarray(geo_b.vertices()) @ PB[:3, :3].T + PB[:3, 3]
     # in frame k: k's axis through the origin, j's through Jj's origin
     line_k, line_j = (np.zeros(3), uk), (Jj[:3, 3], Jj[:3, :3] @ uj)
@@ -194,8 +207,11 @@ def build_pair_table(model: CoupledModel, pair: int, nodes: int = NODES) -> Pair
     key = digest.hexdigest()
     table = _BUILT.get(key)
     if table is None:
-        args = (geo_a, geo_b, Ak, Jj, PB, uk, uj, shape)
-        table = _BUILT[key] = _cached(key, shape, lambda nodes=None: _tabulate(*args, nodes=nodes))
+        args = (geo_a, geo_b, Ak, Jj, PB, uk, uj)
+        grid = tuple(np.arange(n) * (TWO_PI / n) for n in shape)
+        table = _BUILT[key] = _cached(
+            key, shape, lambda nodes=None: _tabulate(*args, angles=grid, nodes=nodes)
+        )
     return PairTable(pair, table_columns(model, pair), table, lever)
 
 
@@ -237,17 +253,18 @@ def _tabulate(
     PB: np.ndarray,
     uk: np.ndarray,
     uj: np.ndarray,
-    shape: tuple[int, ...],
+    angles: tuple[np.ndarray, np.ndarray],
     nodes: list[tuple[int, int]] | None = None,
 ) -> np.ndarray:
-    """Coal's distance of the two meshes at every grid node (or at ``nodes`` only, in their
-    order), A at the origin."""
+    """Coal's distance of the two bodies at every node ``(angles[0][a], angles[1][b])`` of the
+    grid (or at ``nodes`` only, in their order), A at the origin."""
     request, origin = coal.DistanceRequest(), coal.Transform3s()
+    shape = (len(angles[0]), len(angles[1]))
     wanted = nodes if nodes is not None else np.ndindex(*shape)
     out = []
     for a, b in wanted:
-        Mk = Ak @ _pose(_turn(uk, a * TWO_PI / shape[0]), np.zeros(3)) @ Jj
-        M = Mk @ _pose(_turn(uj, b * TWO_PI / shape[1]), np.zeros(3)) @ PB
+        Mk = Ak @ _pose(_turn(uk, float(angles[0][a])), np.zeros(3)) @ Jj
+        M = Mk @ _pose(_turn(uj, float(angles[1][b])), np.zeros(3)) @ PB
         out.append(
             coal.distance(
                 geo_a,
@@ -261,3 +278,14 @@ def _tabulate(
     table = np.array(out) if nodes is not None else np.array(out).reshape(shape)
     table.flags.writeable = False
     return table
+
+
+def tabulate(model: CoupledModel, pair: int, angles_rad: np.ndarray) -> np.ndarray:
+    """Coal's distance [m] of a `two_joint_pair` on the grid ``angles_rad`` (G,) x ``angles_rad``
+    of its two angles (the order of `table_columns`): table[a, b] at ``q_k = angles_rad[a]``,
+    ``q_j = angles_rad[b]`` (any other angle leaves it unchanged)."""
+    if not two_joint_pair(model, pair):
+        raise ArgumentError("pair", f"{model.pairs[pair]} is not two bodies two joints apart")
+    angles = np.asarray(angles_rad, dtype=float)
+    setup = _relative(model, pair)
+    return _tabulate(*setup[:7], angles=(angles, angles))
