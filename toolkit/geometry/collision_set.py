@@ -10,6 +10,7 @@ the NumPy one over the bounding capsules (conservative), the PyTorch one over th
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -200,6 +201,25 @@ class PairSpec:
     kind: str
 
 
+_MESH_FITS: dict[bytes, tuple[list, np.ndarray]] = {}
+
+
+def _mesh_fit(
+    verts: np.ndarray, tris: np.ndarray, mesh_points: int, spacing_m: float
+) -> tuple[list, np.ndarray]:
+    """Bounding capsules and surface points of a mesh (in its joint's frame), computed once per
+    process for the same vertices, triangles and settings (every scene has the same robot)."""
+    settings = np.array([mesh_points, spacing_m], dtype=float)
+    digest = hashlib.sha256(verts.tobytes() + tris.astype(np.int64).tobytes() + settings.tobytes())
+    key = digest.digest()
+    found = _MESH_FITS.get(key)
+    if found is None:
+        points = farthest_points(surface_points(verts, tris, spacing_m), mesh_points)
+        points.flags.writeable = False
+        found = _MESH_FITS[key] = (fit_mesh_capsules(verts, tris), points)
+    return found
+
+
 def _body(obj: object, name: str, obstacle: bool, mesh_points: int, spacing_m: float) -> Body:
     """The `Body` of one coal geometry object (the one place its coal type is looked at)."""
     g, M = obj.geometry, np.array(obj.placement.homogeneous)
@@ -209,8 +229,7 @@ def _body(obj: object, name: str, obstacle: bool, mesh_points: int, spacing_m: f
         shape = "mesh"
         verts = np.asarray(g.vertices()) @ R.T + p
         tris = np.array([[g.tri_indices(i)[k] for k in range(3)] for i in range(g.num_tris)])
-        caps = fit_mesh_capsules(verts, tris)
-        points = farthest_points(surface_points(verts, tris, spacing_m), mesh_points)
+        caps, points = _mesh_fit(verts, tris, mesh_points, spacing_m)
         return Body(name, int(obj.parentJoint), shape, M, size, tuple(caps), points, 0.0, obstacle)
     if isinstance(g, coal.Box):
         shape, size = "box", np.array(g.halfSide, dtype=float)
