@@ -4,15 +4,16 @@
     python -m eval.bench_validity --scene supine --states 5000 --checkpoint contact=supine.pt
 
 Per scene: random states on the contact manifold (uniform arm angles, the robot from the analytic
-projector on a random branch, as the dataset's ``analytic`` positives are drawn); the one-state
-test (`ValidityChecker.is_valid`) on each, the batched test (`toolkit.batched_validity`) on all at
-once, and their agreement (counts by verdict; a state the batch calls valid where coal collides
-would be a bug); then each checkpoint's checker on the same states (`LearnedChecker.probability`,
-both heads, and the classifier alone). Costs are CPU time per state of this process (one thread),
-so that other work on the machine inflates them less than wall time. Also the conservative model's
-fit: for each robot mesh, its capsules, their union's volume against the mesh's, and how far the
-union's surface reaches beyond the mesh (coal's distance from points on it); which pairs the
-batched test still leaves to coal, and how often; and its two-angle tables (`PairTable`).
+projector on a random branch, as the dataset's ``analytic`` positives are drawn); the one-state test
+(`ValidityChecker.is_valid`) on each, the batched test (`toolkit.batched_validity`) on all at once,
+and their agreement (counts by verdict; a state the batch calls valid where coal collides would be a
+bug); then each checkpoint's checker on the same states (`LearnedChecker.probability`, the
+classifier alone, and its network called directly). Costs are CPU time per state of this process
+(one thread), so that other work on the machine inflates them less than wall time. Also the
+conservative model's fit: for each robot mesh, its capsules, their union's volume against the
+mesh's, and how far the union's surface reaches beyond the mesh (coal's distance from points on it);
+which pairs the batched test still leaves to coal, and how often; and its two-angle tables
+(`PairTable`).
 """
 
 from __future__ import annotations
@@ -198,7 +199,7 @@ def bench_scene(system: CoupledSystem, args: argparse.Namespace) -> dict:
                 "name": name or os.path.basename(path),
                 "features": checker.checkpoint.config.features,
                 "hidden": list(checker.checkpoint.config.hidden),
-                "both_heads_us": both_s * 1e6,
+                "checker_us": both_s * 1e6,
                 "classifier_us": head_s * 1e6,
                 "agreement_with_coal": float(((p >= checker.threshold) == one_valid).mean()),
             }
@@ -232,9 +233,9 @@ def print_row(row: dict) -> None:
     )
     for c in row["checkers"]:
         print(
-            f"  checker {c['name']} ({c['features']}, {c['hidden']}): {c['both_heads_us']:.2f} "
-            f"us/state both heads ({row['one_state_us'] / c['both_heads_us']:.1f}x cheaper than "
-            f"one-state), {c['classifier_us']:.2f} us/state classifier alone "
+            f"  checker {c['name']} ({c['features']}, {c['hidden']}): {c['checker_us']:.2f} "
+            f"us/state LearnedChecker.probability ({row['one_state_us'] / c['checker_us']:.1f}x "
+            f"cheaper than one-state), {c['classifier_us']:.2f} us/state its network alone "
             f"({row['one_state_us'] / c['classifier_us']:.1f}x); agrees with coal on "
             f"{c['agreement_with_coal']:.4f} at its f1 threshold"
         )
