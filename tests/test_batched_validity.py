@@ -5,23 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from eval.bench_validity import manifold_states as bench_states
 from toolkit import CoupledSystem, StateError
 from toolkit.batched_validity import BAND_M, BatchedValidity, batched_validity
 
 
 def manifold_states(system: CoupledSystem, n: int, seed: int) -> np.ndarray:
-    """Uniform arm angles, the robot from the analytic projector on a random branch."""
-    m, analytic = system.model, system.projector("analytic")
-    rng = np.random.default_rng(seed)
-    out = []
-    while len(out) < n:
-        x = np.concatenate(
-            [rng.uniform(-np.pi, np.pi, 6), rng.uniform(m.x_lower[6:], m.x_upper[6:])]
-        )
-        r = analytic.project(x)
-        if r.success:
-            out.append(r.x)
-    return np.array(out)
+    """The benchmark's states (uniform arm angles, the analytic projector on a random branch)."""
+    return bench_states(system, n, np.random.default_rng(seed))
 
 
 @pytest.fixture(scope="module", params=["supine", "seated"])
