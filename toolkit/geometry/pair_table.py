@@ -25,13 +25,13 @@ up to coal's accuracy (about 1e-6 m, which the batched test's band covers). The 
 ``nodes`` nodes, spaced in each angle inversely to its lever, so the subtracted slack is at most
 ``pi (L_k / N_k + L_j / N_j)``: 14 mm, 11 mm and 6 mm for the UR5's three pairs at 3,000 nodes.
 
-A table costs one coal distance per node (0.25-0.4 ms), about a second for 3,000 nodes. It is
-kept in the process per content (so the scenes, which share the robot, build it once) and on disk
-(`cache_dir`), named by a SHA-256 of everything it is computed from (the meshes' vertices and
-triangles, the placements, the axes, the grid) and a format version, so a stored table is only
-ever read back for the very same inputs; a file that does not load as a finite array of the
-grid's shape, or whose values differ from coal's at a few spread nodes (recomputed on every load),
-is rebuilt.
+A table costs one coal distance per node (0.25-0.4 ms), about a second for 3,000 nodes. It is kept
+in the process (with its levers) per content (so the scenes, which share the robot, build it once)
+and on disk (`cache_dir`), named by a SHA-256 of everything it is computed from (the meshes'
+vertices and triangles, the placements, the axes, the node count) and a format version, so a stored
+table is only ever read back for the very same inputs; a file that does not load as a finite array
+of the grid's shape, or whose values differ from coal's at a few spread nodes (recomputed on every
+load), is rebuilt.
 """
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ if TYPE_CHECKING:
 
 TWO_PI = 2.0 * math.pi
 NODES = 3000  # grid nodes of a table, about
-FORMAT = b"pair-table-1"  # part of the cache key: change it when the tabulation changes
+FORMAT = b"pair-table-2"  # part of the cache key: change it when the tabulation changes
 CACHE_ENV = "M4C_CACHE_DIR"  # directory of the stored tables (default ~/.cache/manip4care_plus)
 
 
@@ -173,7 +173,25 @@ def table_columns(model: CoupledModel, pair: int) -> tuple[int, int]:
     return model.tree.column(k), model.tree.column(j)
 
 
-_BUILT: dict[str, np.ndarray] = {}
+_BUILT: dict[str, tuple[tuple[float, float], np.ndarray]] = {}  # key -> (levers, table)
+
+
+def _levers(
+    va: np.ndarray, vb: np.ndarray, Ak: np.ndarray, Jj: np.ndarray, uk: np.ndarray, uj: np.ndarray
+) -> tuple[float, float]:
+    """Lipschitz constants (L_k, L_j) [m/rad] from the vertices of A (its mesh frame) and B
+    (``j``'s frame) (see the module docstring)."""
+    # in frame k: k's axis through the origin, j's through Jj's origin
+    line_k, line_j = (np.zeros(3), uk), (Jj[:3, 3], Jj[:3, :3] @ uj)
+    a_in_k = (va - Ak[:3, 3]) @ Ak[:3, :3]
+    b_in_k = vb @ Jj[:3, :3].T + Jj[:3, 3]
+    return (
+        min(float(_line_distance(a_in_k, *line_k).max()), _via_fixed_axis(b_in_k, line_j, line_k)),
+        min(
+            float(_line_distance(vb, np.zeros(3), uj).max()),
+            _via_fixed_axis(a_in_k, line_k, line_j),
+        ),
+    )
 
 
 def build_pair_table(model: CoupledModel, pair: int, nodes: int = NODES) -> PairTable:
@@ -184,34 +202,24 @@ def build_pair_table(model: CoupledModel, pair: int, nodes: int = NODES) -> Pair
     if nodes < 64:
         raise ArgumentError("nodes", f"must be at least 64, got {nodes}")
     geo_a, geo_b, Ak, Jj, PB, uk, uj = _relative(model, pair)
-    va, vb = np.asarray(geo_a.vertices()), np.asarray(geo_b.vertices()) @ PB[:3, :3].T + PB[:3, 3]
-    # in frame k: k's axis through the origin, j's through Jj's origin
-    line_k, line_j = (np.zeros(3), uk), (Jj[:3, 3], Jj[:3, :3] @ uj)
-    a_in_k = (va - Ak[:3, 3]) @ Ak[:3, :3]
-    b_in_k = vb @ Jj[:3, :3].T + Jj[:3, 3]
-    lever = (
-        min(float(_line_distance(a_in_k, *line_k).max()), _via_fixed_axis(b_in_k, line_j, line_k)),
-        min(
-            float(_line_distance(vb, np.zeros(3), uj).max()),
-            _via_fixed_axis(a_in_k, line_k, line_j),
-        ),
-    )
-    scale = math.sqrt(nodes / max(lever[0] * lever[1], 1e-12))
-    shape = tuple(max(8, math.ceil(L * scale)) for L in lever)
     triangles = [
         [g.tri_indices(t)[c] for t in range(g.num_tris) for c in range(3)] for g in (geo_a, geo_b)
     ]
     digest = hashlib.sha256(FORMAT)
-    for v in (va, np.asarray(geo_b.vertices()), Ak, Jj, PB, uk, uj, shape, *triangles):
+    vertices = (np.asarray(geo_a.vertices()), np.asarray(geo_b.vertices()))
+    for v in (*vertices, Ak, Jj, PB, uk, uj, nodes, *triangles):
         digest.update(np.ascontiguousarray(v, dtype=float).tobytes())
     key = digest.hexdigest()
-    table = _BUILT.get(key)
-    if table is None:
+    found = _BUILT.get(key)
+    if found is None:
+        lever = _levers(vertices[0], vertices[1] @ PB[:3, :3].T + PB[:3, 3], Ak, Jj, uk, uj)
+        scale = math.sqrt(nodes / max(lever[0] * lever[1], 1e-12))
+        shape = tuple(max(8, math.ceil(L * scale)) for L in lever)
         args = (geo_a, geo_b, Ak, Jj, PB, uk, uj)
         grid = tuple(np.arange(n) * (TWO_PI / n) for n in shape)
-        table = _BUILT[key] = _cached(
-            key, shape, lambda nodes=None: _tabulate(*args, angles=grid, nodes=nodes)
-        )
+        table = _cached(key, shape, lambda nodes=None: _tabulate(*args, angles=grid, nodes=nodes))
+        found = _BUILT[key] = (lever, table)
+    lever, table = found
     return PairTable(pair, table_columns(model, pair), table, lever)
 
 
