@@ -10,9 +10,11 @@ import numpy as np
 import torch
 from torch import nn
 
+from learn.compiled_features import CompiledFastFeatures
 from learn.fast_distances import FastDistances
 from learn.features import (
     CONTACT_FEATURES,
+    DISTANCE_SCALES_M,
     contact_features,
     distance_feature_count,
     distance_features,
@@ -32,7 +34,7 @@ RESIDUAL_TARGETS: tuple[str, ...] = (
 
 FEATURES: tuple[str, ...] = ("capsule", "contact", "distance", "fast", "joints")
 DISTANCE_KINDS: tuple[str, ...] = ("capsule", "distance", "fast")  # features with pair distances
-FAST_BATCH = 2048  # states per batch of `CheckerNet.probability` with ``fast`` features
+INFERENCE_BATCH = 8192  # states per batch of `CheckerNet.probability` / `predict`
 
 
 @dataclass(frozen=True)
@@ -144,6 +146,7 @@ class CheckerNet(nn.Module):
         n_in += distance_feature_count(distances.pairs) if distances is not None else 0
         if isinstance(distances, FastDistances):
             n_in = 10 + fast_feature_count(distances)
+        self._compiled: CompiledFastFeatures | None = None  # `inference_inputs`' kernel
         self.classifier = mlp(n_in, 1, config, generator)
         self.regressor = mlp(n_in, len(RESIDUAL_TARGETS), config, generator)
         self.register_buffer("target_mean", torch.zeros(len(RESIDUAL_TARGETS)))
@@ -180,30 +183,45 @@ class CheckerNet(nn.Module):
         """Predicted residuals in their units (see `RESIDUAL_TARGETS`), differentiable."""
         return self.unstandardise(self.regressor(self.inputs(x)))
 
-    def probability(self, x: np.ndarray, batch: int | None = None) -> np.ndarray:
+    def inference_inputs(self, x: np.ndarray) -> torch.Tensor:
+        """`inputs` of states ``x`` (N, 10) [rad] (NumPy) without gradients: for ``fast``
+        features from the compiled kernel (`learn.compiled_features`, built on first use), for
+        the others from `inputs`."""
+        if not isinstance(self.distances, FastDistances):
+            return self.inputs(torch.as_tensor(x, dtype=torch.float64))
+        if self._compiled is None:
+            assert self.kinematics is not None
+            self._compiled = CompiledFastFeatures(
+                self.kinematics,
+                self.distances,
+                self.normalizer.centre.numpy(),
+                self.normalizer.half_range.numpy(),
+                DISTANCE_SCALES_M,
+            )
+        return torch.from_numpy(self._compiled(x)).to(self.classifier[0].weight.dtype)
+
+    def probability(self, x: np.ndarray, batch: int = INFERENCE_BATCH) -> np.ndarray:
         """Validity probabilities (N,) of states ``x`` (N, 10) [rad], the classifier alone (the
-        residual head is not evaluated), in evaluation mode, in batches of ``batch`` states
-        (default: `FAST_BATCH` for ``fast`` features, whose many small tensor ops run fastest
-        when a batch's arrays stay in cache, else 8192)."""
-        batch = batch or (FAST_BATCH if self.config.features == "fast" else 8192)
-        if self.training:
+        residual head is not evaluated), in evaluation mode, in batches of ``batch`` states,
+        on `inference_inputs`."""
+        if self.training:  # eval() walks every module: skip it on the per-state path
             self.eval()
         probs = []
         with torch.inference_mode():
             for i in range(0, len(x), batch):
-                z = self.inputs(torch.as_tensor(x[i : i + batch], dtype=torch.float64))
+                z = self.inference_inputs(x[i : i + batch])
                 probs.append(torch.sigmoid(self.classifier(z).squeeze(-1)).numpy())
         return np.concatenate(probs).astype(float)
 
-    def predict(self, x: np.ndarray, batch: int = 8192) -> tuple[np.ndarray, np.ndarray]:
+    def predict(self, x: np.ndarray, batch: int = INFERENCE_BATCH) -> tuple[np.ndarray, np.ndarray]:
         """Validity probabilities (N,) and residuals (N, 4) of states ``x`` (N, 10) [rad], in
-        evaluation mode and batches of ``batch`` states."""
-        if self.training:  # eval() walks every module: skip it on the per-state path
+        evaluation mode and batches of ``batch`` states, on `inference_inputs`."""
+        if self.training:
             self.eval()
         probs, res = [], []
-        with torch.no_grad():
+        with torch.inference_mode():
             for i in range(0, len(x), batch):
-                logit, standard = self(torch.as_tensor(x[i : i + batch], dtype=torch.float64))
+                logit, standard = self.heads(self.inference_inputs(x[i : i + batch]))
                 probs.append(torch.sigmoid(logit).numpy())
                 res.append(self.unstandardise(standard).numpy())
         return np.concatenate(probs).astype(float), np.concatenate(res).astype(float)

@@ -117,14 +117,10 @@ def scene_features(
 
 def network_inputs(net: CheckerNet, x: np.ndarray, batch: int = 8192) -> torch.Tensor:
     """The network inputs of states ``x`` (N, 10), computed once (they do not change in
-    training: features are a fixed function of the state)."""
-    with torch.no_grad():
-        return torch.cat(
-            [
-                net.inputs(torch.as_tensor(x[i : i + batch], dtype=torch.float64))
-                for i in range(0, len(x), batch)
-            ]
-        )
+    training: features are a fixed function of the state), as the checker computes them
+    (`CheckerNet.inference_inputs`)."""
+    with torch.inference_mode():
+        return torch.cat([net.inference_inputs(x[i : i + batch]) for i in range(0, len(x), batch)])
 
 
 def train(data: Dataset, config: TrainConfig, progress: bool = True) -> TrainResult:

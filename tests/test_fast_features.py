@@ -10,7 +10,15 @@ import pytest
 import torch
 
 import learn.fast_distances as fast_distances
-from learn import LearnedChecker, TrainConfig, load_checkpoint, save_checkpoint, train
+from learn import (
+    CheckerNet,
+    LearnedChecker,
+    NetConfig,
+    TrainConfig,
+    load_checkpoint,
+    save_checkpoint,
+    train,
+)
 from learn.fast_distances import FastDistances
 from learn.features import CONTACT_FEATURES, contact_features, fast_feature_count, fast_features
 from toolkit import CheckpointError
@@ -164,3 +172,40 @@ def test_fast_options_are_validated():
         TrainConfig(features="fast", pairs=0)
     with pytest.raises(ValueError, match="grid"):
         FastDistances.from_model(None, [], grid=1)  # type: ignore[arg-type]
+
+
+def test_compiled_inputs_equal_the_torch_inputs(supine, states):
+    """`CheckerNet.inference_inputs` (the compiled kernel, float64) against `CheckerNet.inputs`
+    (PyTorch, float32) on random states, states on the tables' grid (and 2 pi away), and with a
+    box turned off the world's axes: equal to float32 rounding, except the logs of the grasp
+    errors where those are float32 noise (below 1e-4)."""
+    m = supine.model
+    cs = m.collision_set
+    box, _, caps = _pair_kinds(m, range(len(cs.pairs)))
+    fd = FastDistances.from_model(m, box[:6] + caps[:6], grid=4, tables=True)
+    kin = TorchKinematics.from_tree(m.tree)
+    net = CheckerNet(m.x_lower, m.x_upper, NetConfig(features="fast", hidden=(8,)), kin, fd)
+    grid = states.copy()
+    grid[:, :6] = -math.pi + 2 * math.pi * np.random.default_rng(6).integers(-4, 8, (300, 6)) / 4
+    x = np.concatenate([states, grid])
+    logs = 10 + 20 + CONTACT_FEATURES - 2 + np.arange(2)
+
+    def compare() -> None:
+        net._compiled = None
+        got = net.inference_inputs(x).numpy()
+        with torch.no_grad():
+            ref = net.inputs(torch.as_tensor(x)).numpy()
+        assert got.shape == ref.shape == (len(x), net.classifier[0].in_features)
+        rest = np.setdiff1d(np.arange(got.shape[1]), logs)
+        np.testing.assert_allclose(got[:, rest], ref[:, rest], atol=1e-4, rtol=1e-5)
+        above = ref[:, logs] > -4.0
+        assert above.mean() > 0.5
+        np.testing.assert_allclose(got[:, logs][above], ref[:, logs][above], atol=1e-3)
+
+    compare()
+    assert fd._sb_aligned
+    turn = torch.tensor([[0.8, -0.6, 0.0], [0.6, 0.8, 0.0], [0.0, 0.0, 1.0]])
+    fd._sb_frame = fd._sb_frame.clone()
+    fd._sb_frame[:, :3] = torch.einsum("ij,jkqn->ikqn", turn, fd._sb_frame[:, :3])
+    fd._sb_aligned = False
+    compare()
