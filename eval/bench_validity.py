@@ -8,7 +8,8 @@ projector on a random branch, as the dataset's ``analytic`` positives are drawn)
 (`ValidityChecker.is_valid`) on each, the batched test (`toolkit.batched_validity`) on all at once,
 and their agreement (counts by verdict; a state the batch calls valid where coal collides would be a
 bug); then each checkpoint's checker on the same states (`LearnedChecker.probability`, the
-classifier alone, and its network called directly). Costs are CPU time per state of this process
+classifier alone; for ``fast`` checkers also on the PyTorch features, `CheckerNet.probability`
+with ``compiled=False``, in batches of `TORCH_BATCH`). Costs are CPU time per state of this process
 (one thread), so that other work on the machine inflates them less than wall time. Also the
 conservative model's fit: for each robot mesh, its capsules, their union's volume against the
 mesh's, and how far the union's surface reaches beyond the mesh (coal's distance from points on it);
@@ -33,6 +34,8 @@ from tqdm import tqdm
 from eval.output import check_output_path, write_atomic
 from toolkit import CoupledSystem
 from toolkit.errors import ToolkitError
+
+TORCH_BATCH = 2048  # states per batch of the PyTorch ``fast`` features (their fastest size here)
 
 
 def manifold_states(system: CoupledSystem, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -192,15 +195,20 @@ def bench_scene(system: CoupledSystem, args: argparse.Namespace) -> dict:
             print(f"{system.scene.name}: skipping {spec}: {exc}", file=sys.stderr)
             continue
         checker.probability(X[:64])  # warm up
-        both_s, _ = cpu_per_state(lambda c=checker: c.probability(X), n)
-        head_s, p = cpu_per_state(lambda c=checker: c.net.probability(X), n)
+        fast = checker.checkpoint.config.features == "fast"
+        if fast:  # the PyTorch features, as `probability` computed them before the compiled ones
+            checker.net.probability(X[:64], compiled=False)
+            torch_s, _ = cpu_per_state(
+                lambda c=checker: c.net.probability(X, batch=TORCH_BATCH, compiled=False), n
+            )
+        checker_s, p = cpu_per_state(lambda c=checker: c.probability(X), n)
         row["checkers"].append(
             {
                 "name": name or os.path.basename(path),
                 "features": checker.checkpoint.config.features,
                 "hidden": list(checker.checkpoint.config.hidden),
-                "checker_us": both_s * 1e6,
-                "classifier_us": head_s * 1e6,
+                "checker_us": checker_s * 1e6,
+                "torch_features_us": torch_s * 1e6 if fast else None,
                 "agreement_with_coal": float(((p >= checker.threshold) == one_valid).mean()),
             }
         )
@@ -232,12 +240,17 @@ def print_row(row: dict) -> None:
         f"{a['reasons_differ']}; reasons {row['reasons']}"
     )
     for c in row["checkers"]:
+        one, torch_us = row["one_state_us"], c["torch_features_us"]
+        also = (
+            f", {torch_us:.2f} us/state with the PyTorch features ({one / torch_us:.1f}x)"
+            if torch_us is not None
+            else ""
+        )
         print(
             f"  checker {c['name']} ({c['features']}, {c['hidden']}): {c['checker_us']:.2f} "
-            f"us/state LearnedChecker.probability ({row['one_state_us'] / c['checker_us']:.1f}x "
-            f"cheaper than one-state), {c['classifier_us']:.2f} us/state its network alone "
-            f"({row['one_state_us'] / c['classifier_us']:.1f}x); agrees with coal on "
-            f"{c['agreement_with_coal']:.4f} at its f1 threshold"
+            f"us/state LearnedChecker.probability ({one / c['checker_us']:.1f}x cheaper than "
+            f"one-state){also}; agrees with coal on {c['agreement_with_coal']:.4f} at its f1 "
+            "threshold"
         )
     for o in row.get("overshoot", []):
         print(

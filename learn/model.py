@@ -183,11 +183,11 @@ class CheckerNet(nn.Module):
         """Predicted residuals in their units (see `RESIDUAL_TARGETS`), differentiable."""
         return self.unstandardise(self.regressor(self.inputs(x)))
 
-    def inference_inputs(self, x: np.ndarray) -> torch.Tensor:
+    def inference_inputs(self, x: np.ndarray, compiled: bool = True) -> torch.Tensor:
         """`inputs` of states ``x`` (N, 10) [rad] (NumPy) without gradients: for ``fast``
-        features from the compiled kernel (`learn.compiled_features`, built on first use), for
-        the others from `inputs`."""
-        if not isinstance(self.distances, FastDistances):
+        features from the compiled kernel (`learn.compiled_features`, built on first use) unless
+        ``compiled`` is false, for the others (and then) from `inputs`."""
+        if not (compiled and isinstance(self.distances, FastDistances)):
             return self.inputs(torch.as_tensor(x, dtype=torch.float64))
         if self._compiled is None:
             assert self.kinematics is not None
@@ -200,16 +200,18 @@ class CheckerNet(nn.Module):
             )
         return torch.from_numpy(self._compiled(x)).to(self.classifier[0].weight.dtype)
 
-    def probability(self, x: np.ndarray, batch: int = INFERENCE_BATCH) -> np.ndarray:
+    def probability(
+        self, x: np.ndarray, batch: int = INFERENCE_BATCH, compiled: bool = True
+    ) -> np.ndarray:
         """Validity probabilities (N,) of states ``x`` (N, 10) [rad], the classifier alone (the
         residual head is not evaluated), in evaluation mode, in batches of ``batch`` states,
-        on `inference_inputs`."""
+        on `inference_inputs` (``compiled``: see there)."""
         if self.training:  # eval() walks every module: skip it on the per-state path
             self.eval()
         probs = []
         with torch.inference_mode():
             for i in range(0, len(x), batch):
-                z = self.inference_inputs(x[i : i + batch])
+                z = self.inference_inputs(x[i : i + batch], compiled)
                 probs.append(torch.sigmoid(self.classifier(z).squeeze(-1)).numpy())
         return np.concatenate(probs).astype(float)
 
