@@ -308,6 +308,19 @@ def _train_arguments(p: argparse.ArgumentParser) -> None:
         default=",".join(str(h) for h in d.hidden),
         help="hidden layer sizes, comma-separated (the paper's)",
     )
+    p.add_argument(
+        "--pairs",
+        type=_positive_int,
+        default=None,
+        help="collision pairs the capsule and fast features measure by capsules "
+        "(default: 24 capsule, 28 fast)",
+    )
+    p.add_argument(
+        "--lr-decay",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="cosine decay of the learning rate to zero (default: for fast features only)",
+    )
     p.add_argument("--seed", type=int, default=d.seed, help="seed of the split and the network")
     p.add_argument("--roc", metavar="FILE.png", help="also write the ROC curve here")
     p.add_argument("--metrics", metavar="FILE.json", help="also write the metrics here")
@@ -625,6 +638,8 @@ def run_train(args: argparse.Namespace) -> int:
         features=args.features,
         hidden=_hidden(args.hidden),
         seed=args.seed,
+        pairs=args.pairs,
+        lr_decay=args.lr_decay,
     )
     data = Dataset.concatenate([Dataset.load(p) for p in args.data])
     result = train(data, config, progress=True)

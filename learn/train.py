@@ -74,6 +74,8 @@ class TrainConfig:
             raise ValueError("lr must be positive and weight_decay non-negative")
         if self.pairs is not None and self.pairs < 1:
             raise ValueError(f"pairs must be >= 1, got {self.pairs}")
+        if self.pairs is not None and self.features not in ("capsule", "fast"):
+            raise ValueError(f"pairs is for capsule and fast features, not {self.features!r}")
 
 
 @dataclass

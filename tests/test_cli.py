@@ -195,3 +195,31 @@ def test_same_seed_same_plan_across_processes():
         assert result["success"] and sum(result["tree_sizes"]) > 2
         paths.append(np.array(result["path"]))
     assert np.array_equal(paths[0], paths[1])
+
+
+def test_train_passes_pairs_and_lr_decay_and_refuses_pairs_it_cannot_use(
+    capsys, tmp_path, small_data, monkeypatch
+):
+    import learn.fast_distances as fast_distances
+    from learn import load_checkpoint
+
+    monkeypatch.setattr(fast_distances, "TABLE_GRID", 4)
+    data = small_data.save(tmp_path / "d.npz")
+    ckpt = tmp_path / "f.pt"
+    code, out, _ = _run(
+        capsys,
+        f"train --data {data} -o {ckpt} --epochs 2 --features fast --hidden 8 --pairs 3 "
+        "--no-lr-decay --json".split(),
+    )
+    assert code == 0 and json.loads(out)["checkpoint"] == str(ckpt)
+    loaded = load_checkpoint(ckpt)
+    assert loaded.config.pairs == 3 and loaded.config.lr_decay is False
+    distances = loaded.net.distances
+    # the 3 most informative pairs (some may be tabulated pairs), and the 6 tables
+    assert len(distances.tab_values) == 6
+    assert 6 < len(distances.pair_index) <= 3 + 6
+    code, _, err = _run(
+        capsys, f"train --data {data} -o {tmp_path / 'j.pt'} --pairs 3 --features joints".split()
+    )
+    assert code == EXIT_USAGE and "pairs" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "j.pt").exists()
