@@ -3,7 +3,9 @@ and an independent Pinocchio check of a path on an exported URDF."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import subprocess
+import sys
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +20,38 @@ SMALL = DatasetConfig(positives=60, negatives=300, chunk_size=30, workers=1)
 # the tests' networks and batches are tiny: a second intra-op thread costs more than it saves,
 # and much more when the machine's other core is busy
 torch.set_num_threads(1)
+
+
+# builds a `fast` checker of tiny tables and computes its inputs once: Numba compiles the
+# kernel of `learn.compiled_features` and stores it in its disk cache
+_COMPILE_FAST_FEATURES = """
+import numpy as np
+from learn.fast_distances import FastDistances
+from learn.model import CheckerNet, NetConfig
+from toolkit import CoupledSystem
+from toolkit.geometry.torch_kinematics import TorchKinematics
+m = CoupledSystem("supine").model
+fd = FastDistances.from_model(m, [], grid=2, tables=True)
+net = CheckerNet(m.x_lower, m.x_upper, NetConfig(features="fast", hidden=(2,)),
+                 TorchKinematics.from_tree(m.tree), fd)
+net.inference_inputs(np.zeros((1, 10)))
+"""
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _compiled_kernels_in_the_background() -> Iterator[None]:
+    """Compile the Numba kernel (about 5 s, once per checkout) in a second process, on the
+    machine's other core, while the first tests run; the tests then load it from the cache
+    (a test that needs it sooner compiles it itself, with the same result)."""
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _COMPILE_FAST_FEATURES],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    yield
+    if proc.poll() is None:
+        proc.kill()
+    proc.wait()
 
 
 @pytest.fixture(scope="session")

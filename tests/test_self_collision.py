@@ -49,7 +49,7 @@ def _folded_wrist_contact(system: CoupledSystem) -> np.ndarray:
     ids = {v: k for k, v in m.owners.items()}
     gm.addCollisionPair(pin.CollisionPair(ids[FOLDED[0]], ids[FOLDED[1]]))
     gd = pin.GeometryData(gm)
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(4)  # finds one within ~600 draws
     proj = system.projector("analytic")
     for _ in range(20000):
         seed = rng.uniform(m.x_lower, m.x_upper)
