@@ -3,7 +3,15 @@
 from learn.checker import THRESHOLD_NAMES, LearnedChecker, resolve_threshold
 from learn.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from learn.dataset import SOURCES, Dataset, DatasetConfig, generate_dataset
-from learn.metrics import auroc, evaluate, per_source, rates, recall_threshold, sweep_f1_threshold
+from learn.metrics import (
+    auroc,
+    evaluate,
+    fpr_threshold,
+    per_source,
+    rates,
+    recall_threshold,
+    sweep_f1_threshold,
+)
 from learn.model import FEATURES, RESIDUAL_TARGETS, CheckerNet, NetConfig
 from learn.report import format_metrics, plot_roc
 from learn.train import TrainConfig, TrainResult, train
@@ -24,6 +32,7 @@ __all__ = [
     "auroc",
     "evaluate",
     "format_metrics",
+    "fpr_threshold",
     "generate_dataset",
     "load_checkpoint",
     "per_source",

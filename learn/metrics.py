@@ -81,6 +81,15 @@ def recall_threshold(probs: np.ndarray, labels: np.ndarray, target_recall: float
     return rates(probs, labels, float(pos[min(k, len(pos) - 1)]))
 
 
+def fpr_threshold(probs: np.ndarray, labels: np.ndarray, max_fpr: float = 0.01) -> Rates:
+    """The lowest threshold whose false-positive rate is at most ``max_fpr``."""
+    neg = np.sort(np.asarray(probs)[~np.asarray(labels, dtype=bool)])
+    allowed = int(np.floor(max_fpr * len(neg)))
+    if allowed >= len(neg):
+        return rates(probs, labels, 0.0)
+    return rates(probs, labels, float(np.nextafter(neg[len(neg) - allowed - 1], np.inf)))
+
+
 def per_source(
     probs: np.ndarray, labels: np.ndarray, sources: np.ndarray, threshold: float
 ) -> dict[str, dict[str, float]]:

@@ -121,17 +121,23 @@ def network_inputs(net: CheckerNet, x: np.ndarray, batch: int = 8192) -> torch.T
     """The network inputs of states ``x`` (N, 10), computed once (they do not change in
     training: features are a fixed function of the state), as the checker computes them
     (`CheckerNet.inference_inputs`)."""
-    with torch.inference_mode():
+    with torch.no_grad():
         return torch.cat([net.inference_inputs(x[i : i + batch]) for i in range(0, len(x), batch)])
+
+
+def split(n: int, config: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The training and validation indices of ``n`` samples under ``config`` (its seed and
+    validation fraction), as `train` splits them."""
+    perm = np.random.default_rng(config.seed).permutation(n)
+    n_val = max(1, round(config.val_fraction * n))
+    return perm[n_val:], perm[:n_val]
 
 
 def train(data: Dataset, config: TrainConfig, progress: bool = True) -> TrainResult:
     """Train on ``data`` (80/20 split), choose thresholds, and evaluate on the validation split."""
     if data.valid.all() or not data.valid.any():
         raise ValueError("the dataset needs both valid and invalid states")
-    perm = np.random.default_rng(config.seed).permutation(len(data))
-    n_val = max(1, round(config.val_fraction * len(data)))
-    train_idx, val_idx = perm[n_val:], perm[:n_val]
+    train_idx, val_idx = split(len(data), config)
     kin, dist = scene_features(data, config.features, config.pairs)
     net_config = NetConfig(config.hidden, config.dropout, config.features)
     net_gen = torch.Generator().manual_seed(config.seed)  # initialisation, then dropout masks

@@ -39,3 +39,16 @@ def test_roc_curve_points_are_the_rates_at_every_distinct_score():
     ]
     np.testing.assert_allclose(np.stack([fpr, tpr], axis=1), expected, atol=1e-12)
     assert np.trapezoid(tpr, fpr) == pytest.approx(auroc(scores, labels), abs=1e-12)
+
+
+def test_fpr_threshold_is_the_lowest_within_the_rate():
+    from learn.metrics import fpr_threshold
+
+    neg = np.linspace(0.1, 1.0, 10)
+    probs = np.concatenate([neg, [0.95, 0.5, 0.05]])
+    labels = np.r_[np.zeros(10, bool), np.ones(3, bool)]
+    r = fpr_threshold(probs, labels, max_fpr=0.1)  # one negative of ten may pass
+    assert 0.9 < r.threshold <= np.nextafter(0.9, 1.0) and r.fpr == pytest.approx(0.1)
+    assert r.recall == pytest.approx(1 / 3)
+    assert fpr_threshold(probs, labels, max_fpr=0.0).fpr == 0.0
+    assert fpr_threshold(probs, labels, max_fpr=0.0).threshold > 1.0
