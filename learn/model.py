@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -182,6 +184,14 @@ class CheckerNet(nn.Module):
     def residuals(self, x: torch.Tensor) -> torch.Tensor:
         """Predicted residuals in their units (see `RESIDUAL_TARGETS`), differentiable."""
         return self.unstandardise(self.regressor(self.inputs(x)))
+
+    def load_state_dict(
+        self, state_dict: Mapping[str, Any], strict: bool = True, assign: bool = False
+    ) -> Any:
+        """`nn.Module.load_state_dict`; the compiled kernel's copy of the geometry is dropped
+        (rebuilt from the new buffers on the next `inference_inputs`)."""
+        self._compiled = None
+        return super().load_state_dict(state_dict, strict=strict, assign=assign)
 
     def inference_inputs(self, x: np.ndarray, compiled: bool = True) -> torch.Tensor:
         """`inputs` of states ``x`` (N, 10) [rad] (NumPy) without gradients: for ``fast``

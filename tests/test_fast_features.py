@@ -209,3 +209,23 @@ def test_compiled_inputs_equal_the_torch_inputs(supine, states):
     fd._sb_frame[:, :3] = torch.einsum("ij,jkqn->ikqn", turn, fd._sb_frame[:, :3])
     fd._sb_aligned = False
     compare()
+
+
+def test_loading_other_buffers_rebuilds_the_compiled_kernel(supine, states):
+    """After `load_state_dict` with other geometry (here: tables 0.1 m larger), the compiled
+    inputs follow the new buffers, as the PyTorch ones do."""
+    m = supine.model
+    kin = TorchKinematics.from_tree(m.tree)
+    fd = FastDistances.from_model(m, [], grid=2, tables=True)
+    net = CheckerNet(m.x_lower, m.x_upper, NetConfig(features="fast", hidden=(4,)), kin, fd)
+    x = states[:50]
+    before = net.inference_inputs(x).numpy()
+    state = net.state_dict()
+    state["distances.tab_values"] = state["distances.tab_values"] + 0.1
+    net.load_state_dict(state)
+    after = net.inference_inputs(x).numpy()
+    with torch.no_grad():
+        ref = net.inputs(torch.as_tensor(x)).numpy()
+    coarse = slice(after.shape[1] - 3 * (fd.pairs + 1), after.shape[1] - 2 * (fd.pairs + 1))
+    assert not np.allclose(before[:, coarse], after[:, coarse])
+    np.testing.assert_allclose(after[:, coarse], ref[:, coarse], atol=1e-4)
