@@ -78,9 +78,10 @@ def rows(args: argparse.Namespace) -> dict:
             _, val = split(len(train), config)
             t = fpr_threshold(checker.probability(train.x[val]), train.valid[val], args.max_fpr)
             pred = p >= t.threshold
+            projected = (held.source == "projected") & held.valid
             row["threshold"] = t.threshold
-            row["projected_recall"] = float(pred[(held.source == "projected") & held.valid].mean())
-            row["fpr"] = float(pred[~held.valid].mean())
+            row["projected_recall"] = float(pred[projected].mean()) if projected.any() else None
+            row["fpr"] = float(pred[~held.valid].mean()) if (~held.valid).any() else None
         out.append(row)
     return {
         "scene": held.scene,
@@ -103,7 +104,10 @@ def table(result: dict) -> str:
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in result["checkpoints"]:
-        rates = "-" if r["threshold"] is None else f"{r['projected_recall']:.4f} / {r['fpr']:.4f}"
+        rates = " / ".join(
+            "-" if v is None else f"{v:.4f}" for v in (r["projected_recall"], r["fpr"])
+        )
+        rates = "-" if r["threshold"] is None else rates
         lines.append(
             f"| {r['checkpoint']} | {r['features']} | {'-'.join(map(str, r['hidden']))} | "
             f"{r['auroc']:.5f} | {rates} | {r['us_per_state']:.2f} | {r['states_per_s']:,.0f} | "

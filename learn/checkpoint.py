@@ -150,6 +150,8 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         cfg_dict = json.loads(payload["config"])
         cfg_dict["hidden"] = tuple(cfg_dict["hidden"])
         known = {f.name for f in fields(TrainConfig)}
+        if cfg_dict.get("features") not in ("capsule", "fast"):
+            cfg_dict["pairs"] = None  # ignored by those features (and refused now)
         config = TrainConfig(**{k: v for k, v in cfg_dict.items() if k in known})
         sd = payload["state_dict"]
         lo = sd["normalizer.centre"] - sd["normalizer.half_range"]

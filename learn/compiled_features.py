@@ -295,6 +295,40 @@ class CompiledFastFeatures:
         x = np.ascontiguousarray(x, dtype=np.float64)
         if x.ndim != 2 or x.shape[1] != 10:
             raise ValueError(f"expected states of shape (N, 10), got {x.shape}")
+        if not np.isfinite(x).all():
+            bad = int(np.flatnonzero(~np.isfinite(x).all(axis=1))[0])
+            raise ValueError(f"state {bad} holds NaN or infinite values")
         out = np.empty((self.width, len(x)), dtype=np.float32)
         _features(x, out, *self._args)
         return out.T
+
+
+def compile_kernel() -> None:
+    """Compile the kernel (into Numba's disk cache) on a geometry of one joint, one segment, one
+    box and one table: the argument types, and so the compiled code, are every checker's."""
+    import torch
+
+    eye = np.eye(4)
+    kinematics = TorchKinematics([0], [0], [1, 1], eye[None], np.array([[0.0, 0.0, 1.0]]),
+                                 np.stack([eye, eye]))  # fmt: skip
+    index = torch.zeros((1, 1), dtype=torch.int64)
+    distances = FastDistances(
+        {
+            "seg_a": torch.zeros(1, 3),
+            "seg_b": torch.tensor([[0.1, 0.0, 0.0]]),
+            "seg_joint": torch.tensor([1]),
+            "seg_radius": torch.tensor([0.05]),
+            "ss_a": index,
+            "ss_b": index,
+            "sb_seg": index,
+            "sb_box": torch.tensor([0]),
+            "box_world": torch.eye(4)[None],
+            "box_half": torch.ones(1, 3),
+            "tab_values": torch.zeros(1, 2, 2),
+            "tab_column": torch.tensor([[0, 1]]),
+            "pair_index": torch.tensor([0, 1, 2]),
+        }
+    )
+    CompiledFastFeatures(kinematics, distances, np.zeros(10), np.ones(10), ((-0.1, 0.3),))(
+        np.zeros((1, 10))
+    )

@@ -57,10 +57,13 @@ def fast_features(
     `contact_features` (38), the world positions of the capsule model's segment ends (in
     decimetres) and `distance_features` of the pair distances of ``distances`` (a
     `FastDistances`). Computed components first (every array (..., N)), so that each op runs
-    over contiguous rows of the batch."""
+    over contiguous rows of the batch; the grasp errors in float64 (see below)."""
+    x64 = x.to(torch.float64)
     x = x.to(torch.float32)
     rot, pos = kin.frames(x)  # (3, 3, J + 1, N), (3, J + 1, N)
-    Rg, pg = kin.grasp_frames(rot, pos)  # (3, 3, 2, N), (3, 2, N)
+    # the grasp errors in float64 (in float32 the chain leaves ~1e-7 of noise on the manifold,
+    # whose log would be a feature of rounding), stored as float32 like the rest
+    Rg, pg = kin.grasp_frames(*kin.frames(x64))  # (3, 3, 2, N), (3, 2, N)
     d, ends = distances(x, rot, pos)
     dp = pg[:, 1] - pg[:, 0]  # (3, N)
     Rr, Rh = Rg[:, :, 0], Rg[:, :, 1]
@@ -72,6 +75,7 @@ def fast_features(
     logs = [
         torch.log10((v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt() + 1e-6)[None] for v in (dp, w)
     ]
+    dp, w, logs = dp.float(), w.float(), [v.float() for v in logs]
     xt = x.T
     rows = [
         z.T.to(torch.float32),

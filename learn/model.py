@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import torch
@@ -148,7 +146,8 @@ class CheckerNet(nn.Module):
         n_in += distance_feature_count(distances.pairs) if distances is not None else 0
         if isinstance(distances, FastDistances):
             n_in = 10 + fast_feature_count(distances)
-        self._compiled: CompiledFastFeatures | None = None  # `inference_inputs`' kernel
+        # `inference_inputs`' kernel, and the identity and version of the buffers it copied
+        self._compiled: tuple[tuple, CompiledFastFeatures] | None = None
         self.classifier = mlp(n_in, 1, config, generator)
         self.regressor = mlp(n_in, len(RESIDUAL_TARGETS), config, generator)
         self.register_buffer("target_mean", torch.zeros(len(RESIDUAL_TARGETS)))
@@ -185,30 +184,28 @@ class CheckerNet(nn.Module):
         """Predicted residuals in their units (see `RESIDUAL_TARGETS`), differentiable."""
         return self.unstandardise(self.regressor(self.inputs(x)))
 
-    def load_state_dict(
-        self, state_dict: Mapping[str, Any], strict: bool = True, assign: bool = False
-    ) -> Any:
-        """`nn.Module.load_state_dict`; the compiled kernel's copy of the geometry is dropped
-        (rebuilt from the new buffers on the next `inference_inputs`)."""
-        self._compiled = None
-        return super().load_state_dict(state_dict, strict=strict, assign=assign)
-
     def inference_inputs(self, x: np.ndarray, compiled: bool = True) -> torch.Tensor:
         """`inputs` of states ``x`` (N, 10) [rad] (NumPy) without gradients: for ``fast``
-        features from the compiled kernel (`learn.compiled_features`, built on first use) unless
-        ``compiled`` is false, for the others (and then) from `inputs`."""
+        features from the compiled kernel (`learn.compiled_features`, built on first use and
+        again whenever a buffer of the geometry changed) unless ``compiled`` is false, for the
+        others (and then) from `inputs`."""
         if not (compiled and isinstance(self.distances, FastDistances)):
             return self.inputs(torch.as_tensor(x, dtype=torch.float64))
-        if self._compiled is None:
-            assert self.kinematics is not None
-            self._compiled = CompiledFastFeatures(
+        assert self.kinematics is not None
+        fd = self.distances
+        geometry = [self.normalizer.centre, self.normalizer.half_range, *self.kinematics.buffers()]
+        geometry += [*fd.buffers(), fd._sb_points, fd._sb_frame, fd._sb_half, fd._sb_radius]
+        version = tuple((t.data_ptr(), t._version) for t in geometry)
+        if self._compiled is None or self._compiled[0] != version:  # built, or rebuilt
+            kernel = CompiledFastFeatures(
                 self.kinematics,
-                self.distances,
+                fd,
                 self.normalizer.centre.numpy(),
                 self.normalizer.half_range.numpy(),
                 DISTANCE_SCALES_M,
             )
-        return torch.from_numpy(self._compiled(x)).to(self.classifier[0].weight.dtype)
+            self._compiled = (version, kernel)
+        return torch.from_numpy(self._compiled[1](x)).to(self.classifier[0].weight.dtype)
 
     def probability(
         self, x: np.ndarray, batch: int = INFERENCE_BATCH, compiled: bool = True
@@ -218,6 +215,8 @@ class CheckerNet(nn.Module):
         on `inference_inputs` (``compiled``: see there)."""
         if self.training:  # eval() walks every module: skip it on the per-state path
             self.eval()
+        if len(x) == 0:
+            return np.zeros(0)
         probs = []
         with torch.inference_mode():
             for i in range(0, len(x), batch):
@@ -230,6 +229,8 @@ class CheckerNet(nn.Module):
         evaluation mode and batches of ``batch`` states, on `inference_inputs`."""
         if self.training:
             self.eval()
+        if len(x) == 0:
+            return np.zeros(0), np.zeros((0, len(RESIDUAL_TARGETS)))
         probs, res = [], []
         with torch.inference_mode():
             for i in range(0, len(x), batch):

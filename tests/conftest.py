@@ -22,20 +22,11 @@ SMALL = DatasetConfig(positives=60, negatives=300, chunk_size=30, workers=1)
 torch.set_num_threads(1)
 
 
-# builds a `fast` checker of tiny tables and computes its inputs once: Numba compiles the
-# kernel of `learn.compiled_features` and stores it in its disk cache
-_COMPILE_FAST_FEATURES = """
-import numpy as np
-from learn.fast_distances import FastDistances
-from learn.model import CheckerNet, NetConfig
-from toolkit import CoupledSystem
-from toolkit.geometry.torch_kinematics import TorchKinematics
-m = CoupledSystem("supine").model
-fd = FastDistances.from_model(m, [], grid=2, tables=True)
-net = CheckerNet(m.x_lower, m.x_upper, NetConfig(features="fast", hidden=(2,)),
-                 TorchKinematics.from_tree(m.tree), fd)
-net.inference_inputs(np.zeros((1, 10)))
-"""
+# Numba compiles the kernel of `learn.compiled_features` into its disk cache
+_COMPILE_KERNEL = (
+    "import torch; torch.set_num_threads(1); "
+    "from learn.compiled_features import compile_kernel; compile_kernel()"
+)
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -44,14 +35,18 @@ def _compiled_kernels_in_the_background() -> Iterator[None]:
     machine's other core, while the first tests run; the tests then load it from the cache
     (a test that needs it sooner compiles it itself, with the same result)."""
     proc = subprocess.Popen(
-        [sys.executable, "-c", _COMPILE_FAST_FEATURES],
+        [sys.executable, "-c", _COMPILE_KERNEL],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
     yield
     if proc.poll() is None:
+        proc.terminate()
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
         proc.kill()
-    proc.wait()
+        proc.wait()
 
 
 @pytest.fixture(scope="session")

@@ -176,9 +176,9 @@ def test_fast_options_are_validated():
 
 def test_compiled_inputs_equal_the_torch_inputs(supine, states):
     """`CheckerNet.inference_inputs` (the compiled kernel, float64) against `CheckerNet.inputs`
-    (PyTorch, float32) on random states, states on the tables' grid (and 2 pi away), and with a
-    box turned off the world's axes: equal to float32 rounding, except the logs of the grasp
-    errors where those are float32 noise (below 1e-4)."""
+    (PyTorch, float32 but for the grasp errors) on random states, states on the manifold, on
+    the tables' grid (and 2 pi away), batches of every remainder of the kernel's blocks, and
+    with a box turned off the world's axes: equal to float32 rounding."""
     m = supine.model
     cs = m.collision_set
     box, _, caps = _pair_kinds(m, range(len(cs.pairs)))
@@ -187,33 +187,35 @@ def test_compiled_inputs_equal_the_torch_inputs(supine, states):
     net = CheckerNet(m.x_lower, m.x_upper, NetConfig(features="fast", hidden=(8,)), kin, fd)
     grid = states.copy()
     grid[:, :6] = -math.pi + 2 * math.pi * np.random.default_rng(6).integers(-4, 8, (300, 6)) / 4
-    x = np.concatenate([states, grid])
-    logs = 10 + 20 + CONTACT_FEATURES - 2 + np.arange(2)
+    analytic = supine.projector("analytic")
+    manifold = [r.x for r in map(analytic.project, states[:100]) if r.success]
+    x = np.concatenate([states, grid, manifold])
 
     def compare() -> None:
-        net._compiled = None
-        got = net.inference_inputs(x).numpy()
         with torch.no_grad():
             ref = net.inputs(torch.as_tensor(x)).numpy()
-        assert got.shape == ref.shape == (len(x), net.classifier[0].in_features)
-        rest = np.setdiff1d(np.arange(got.shape[1]), logs)
-        np.testing.assert_allclose(got[:, rest], ref[:, rest], atol=1e-4, rtol=1e-5)
-        above = ref[:, logs] > -4.0
-        assert above.mean() > 0.5
-        np.testing.assert_allclose(got[:, logs][above], ref[:, logs][above], atol=1e-3)
+        assert ref.shape == (len(x), net.classifier[0].in_features)
+        for n in (0, 1, 63, 64, 65, 130, len(x)):
+            got = net.inference_inputs(x[:n]).numpy()
+            assert got.shape == (n, ref.shape[1])
+            np.testing.assert_allclose(got, ref[:n], atol=1e-4, rtol=1e-5)
 
     compare()
+    assert len(manifold) > 50
     assert fd._sb_aligned
     turn = torch.tensor([[0.8, -0.6, 0.0], [0.6, 0.8, 0.0], [0.0, 0.0, 1.0]])
     fd._sb_frame = fd._sb_frame.clone()
     fd._sb_frame[:, :3] = torch.einsum("ij,jkqn->ikqn", turn, fd._sb_frame[:, :3])
     fd._sb_aligned = False
+    net._compiled = None
     compare()
+    with pytest.raises(ValueError, match="state 1 holds NaN"):
+        net.inference_inputs(np.array([x[0], np.full(10, np.nan)]))
 
 
 def test_loading_other_buffers_rebuilds_the_compiled_kernel(supine, states):
-    """After `load_state_dict` with other geometry (here: tables 0.1 m larger), the compiled
-    inputs follow the new buffers, as the PyTorch ones do."""
+    """After `load_state_dict` with other geometry (here: tables 0.1 m larger), or an edit of a
+    buffer in place, the compiled inputs follow the new buffers, as the PyTorch ones do."""
     m = supine.model
     kin = TorchKinematics.from_tree(m.tree)
     fd = FastDistances.from_model(m, [], grid=2, tables=True)
@@ -229,3 +231,20 @@ def test_loading_other_buffers_rebuilds_the_compiled_kernel(supine, states):
     coarse = slice(after.shape[1] - 3 * (fd.pairs + 1), after.shape[1] - 2 * (fd.pairs + 1))
     assert not np.allclose(before[:, coarse], after[:, coarse])
     np.testing.assert_allclose(after[:, coarse], ref[:, coarse], atol=1e-4)
+    net.distances.tab_values -= 0.1  # an edit in place is followed too
+    np.testing.assert_allclose(net.inference_inputs(x).numpy(), before, atol=1e-6)
+
+
+def test_the_warm_up_compiles_the_kernel_every_checker_uses(supine, states):
+    """`compile_kernel`'s tiny geometry has every checker's argument types: a real checker
+    adds no second compiled signature."""
+    from learn.compiled_features import _features, compile_kernel
+
+    compile_kernel()
+    signatures = list(_features.signatures)
+    m = supine.model
+    fd = FastDistances.from_model(m, [0, 1], grid=2, tables=True)
+    kin = TorchKinematics.from_tree(m.tree)
+    net = CheckerNet(m.x_lower, m.x_upper, NetConfig(features="fast", hidden=(2,)), kin, fd)
+    net.inference_inputs(states[:3])
+    assert len(signatures) == 1 and list(_features.signatures) == signatures
