@@ -193,8 +193,10 @@ class CheckerNet(nn.Module):
             return self.inputs(torch.as_tensor(x, dtype=torch.float64))
         assert self.kinematics is not None
         fd = self.distances
-        geometry = [self.normalizer.centre, self.normalizer.half_range, *self.kinematics.buffers()]
-        geometry += [*fd.buffers(), fd._sb_points, fd._sb_frame, fd._sb_half, fd._sb_radius]
+        # (the modules' buffer dicts, not `buffers()`: that walk costs more than the kernel on
+        # one state)
+        geometry = [*self.normalizer._buffers.values(), *self.kinematics._buffers.values()]
+        geometry += [*fd._buffers.values(), fd._sb_points, fd._sb_frame, fd._sb_half, fd._sb_radius]
         version = tuple((t.data_ptr(), t._version) for t in geometry)
         if self._compiled is None or self._compiled[0] != version:  # built, or rebuilt
             kernel = CompiledFastFeatures(
@@ -221,8 +223,20 @@ class CheckerNet(nn.Module):
         with torch.inference_mode():
             for i in range(0, len(x), batch):
                 z = self.inference_inputs(x[i : i + batch], compiled)
-                probs.append(torch.sigmoid(self.classifier(z).squeeze(-1)).numpy())
+                probs.append(torch.sigmoid(self._evaluate(self.classifier, z)[:, 0]).numpy())
         return np.concatenate(probs).astype(float)
+
+    @staticmethod
+    def _evaluate(layers: nn.Sequential, z: torch.Tensor) -> torch.Tensor:
+        """``layers(z)`` in evaluation mode, layer by layer without the modules' call machinery
+        (dropout is the identity there): on one state that machinery costs more than the
+        arithmetic."""
+        for layer in layers:
+            if isinstance(layer, nn.Linear):
+                z = torch.addmm(layer.bias, z, layer.weight.T)
+            elif isinstance(layer, nn.ReLU):
+                z = torch.relu(z)
+        return z
 
     def predict(self, x: np.ndarray, batch: int = INFERENCE_BATCH) -> tuple[np.ndarray, np.ndarray]:
         """Validity probabilities (N,) and residuals (N, 4) of states ``x`` (N, 10) [rad], in
