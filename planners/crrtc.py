@@ -19,7 +19,10 @@ made; ``batched`` makes a chunk of waypoints first (they do not depend on the ch
 decides where the edge stops) and checks them in one `toolkit.batched_validity` batch, keeping the
 prefix before the first invalid one, with the projection counts of the waypoints kept (and the
 failing one), so both give the same edges, counts and plans. Chunks start at `EDGE_CHUNK`
-waypoints and double up to `EDGE_CHUNK_MAX`. Joint steering checks one by one in both.
+waypoints and double up to `EDGE_CHUNK_MAX` (a batch costs about 1-1.5 ms however small, and
+pays off from about 16 states; 82-90 % of the waypoints lie on edges of 24 or more). The valid
+waypoints a batch finds are remembered in the query's `MemoizedValidity`, so that the path's
+certification does not check them again. Joint steering checks one by one in both.
 
 Steering also stops at the search's time limit, so that the search ends within one projection of
 it (a connection toward a far target can otherwise run for seconds of short projected steps).
@@ -49,8 +52,8 @@ TWO_PI = 2.0 * np.pi
 STEER_NAMES: tuple[str, ...] = ("chart", "joint")
 SAMPLER_NAMES: tuple[str, ...] = ("human", "robot")
 EDGE_CHECKS: tuple[str, ...] = ("single", "batched")
-EDGE_CHUNK = 8  # waypoints in the first batch of a chart edge's batched check
-EDGE_CHUNK_MAX = 64  # ... doubling up to this
+EDGE_CHUNK = 32  # waypoints in the first batch of a chart edge's batched check
+EDGE_CHUNK_MAX = 128  # ... doubling up to this
 
 
 @dataclass(frozen=True)
@@ -239,9 +242,14 @@ class CRRTConnect:
                 counts.append((self.projection_calls, self.projection_successes))
             if not made:
                 return out
-            valid = checker.check(np.array(made)).valid
-            if not valid.all():
-                bad = int(np.argmin(valid))
+            result = checker.check(np.array(made))
+            valid = result.valid
+            bad = int(np.argmin(valid)) if not valid.all() else len(made)
+            if isinstance(self.validity, MemoizedValidity):  # for the certification
+                for i in range(bad):
+                    pos, rot = result.contact_pos_m[i], result.contact_rot_rad[i]
+                    self.validity.remember(made[i], pos, rot)
+            if bad < len(made):
                 self.projection_calls, self.projection_successes = counts[bad]
                 return out + made[:bad]
             out += made

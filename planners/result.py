@@ -59,10 +59,11 @@ def certify_path(
     """Check every waypoint of ``path`` (n, 10) for validity and the step bound between them.
 
     The waypoints are checked in one batch (`toolkit.batched_validity`) unless ``validity`` is
-    given (the query's `MemoizedValidity` already holds most of a planned path's waypoints):
-    both give the same certification, with the one-state test's verdicts, worst contact errors
-    (recomputed one by one where the batch's come within 1e-12 of the worst) and reason for the
-    first invalid waypoint.
+    given (the query's `MemoizedValidity` already holds most of a planned path's waypoints,
+    some of them remembered from the planner's batched edge checks): both give the same
+    certification, with the one-state test's verdicts, worst contact errors (recomputed one by
+    one where the batch's, or the remembered ones, come within 1e-12 of the worst) and reason
+    for the first invalid waypoint.
     """
     step_bound = system.scene.tolerances.max_step_rad if max_step_rad is None else max_step_rad
     path = np.asarray(path, dtype=float)
@@ -82,9 +83,7 @@ def certify_path(
         known = ~np.isnan(values)
         if not known.any():
             worst.append(0.0)
-        elif one_state:
-            worst.append(max(0.0, float(values[known].max())))
-        else:  # the one-state value where the batch's could be the largest
+        else:  # the one-state value where the batch's (or a remembered one) could be the largest
             near = np.flatnonzero(known & (values >= values[known].max() - 1e-12))
             one = [getattr(system.constraint.error(path[i]), name) for i in near]
             worst.append(max(0.0, *one))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import types
 
 import numpy as np
 import pytest
@@ -47,3 +48,39 @@ def test_edge_check_is_validated(supine):
     other.checker = object()  # not the system's test
     with pytest.raises(ArgumentError, match="validity"):
         CRRTConnect(supine, projector, opts, validity=other)
+
+
+def test_batched_edges_leave_certification_nothing_to_check_again(supine, monkeypatch):
+    """The valid waypoints a batch finds are remembered for the query: the path's certification
+    runs the one-state test only on the few states no batch saw (start, goal, densified ones),
+    where waypoint-by-waypoint planning ran it on every waypoint."""
+    from toolkit.validity import ValidityChecker
+
+    calls = {"n": 0}
+    one_state = ValidityChecker.is_valid
+
+    def counting(self, x):
+        calls["n"] += 1
+        return one_state(self, x)
+
+    monkeypatch.setattr(ValidityChecker, "is_valid", counting)
+    start = supine.rest_state()
+    goal = sample_goal(supine, np.random.default_rng(100), reference=start)
+    counts = {}
+    for check in ("single", "batched"):
+        calls["n"] = 0
+        r = plan(supine, start, goal, seed=0, options=CRRTConnectOptions(edge_check=check))
+        assert r.success and len(r.path) >= 20
+        counts[check] = calls["n"]
+    assert counts["single"] >= len(r.path) and counts["batched"] <= 10
+
+
+def test_remembered_states_are_answered_without_the_test(supine):
+    memo = MemoizedValidity(supine.validity)
+    x = supine.rest_state()
+    memo.remember(x, 1e-13, 2e-13)
+    # the test is not consulted for a remembered state (a stand-in without one)
+    memo.checker = types.SimpleNamespace(model=supine.model)
+    v = memo.is_valid(x.copy())
+    assert v.valid and v.reason == "ok" and (v.contact_pos_m, v.contact_rot_rad) == (1e-13, 2e-13)
+    assert memo.hits == 1

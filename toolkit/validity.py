@@ -114,3 +114,11 @@ class MemoizedValidity:
         if len(self._memo) < self.max_entries:
             self._memo[key] = result
         return result
+
+    def remember(self, x: np.ndarray, contact_pos_m: float, contact_rot_rad: float) -> None:
+        """Remember ``x`` (a finite (10,) state) as valid, with its contact errors, as the batched
+        test found it (`toolkit.batched_validity`, whose verdicts are the one-state test's;
+        its contact errors may differ from the one-state ones by rounding)."""
+        key = finite_state(self.checker.model, x).tobytes()
+        if key not in self._memo and len(self._memo) < self.max_entries:
+            self._memo[key] = ValidityResult(True, "ok", "", contact_pos_m, contact_rot_rad)
