@@ -66,6 +66,9 @@ class LearnedChecker:
         arr = np.atleast_2d(np.asarray(x, dtype=float))
         if arr.ndim != 2 or arr.shape[1] != 10:
             raise ValueError(f"expected states of shape (N, 10), got {arr.shape}")
+        if not np.isfinite(arr).all():
+            bad = int(np.flatnonzero(~np.isfinite(arr).all(axis=1))[0])
+            raise ValueError(f"state {bad} holds NaN or infinite values")
         return arr
 
     def probability(self, x: np.ndarray) -> np.ndarray:

@@ -253,3 +253,14 @@ def test_on_policy_harvest_labels_planner_states(seated):
     assert data.valid[way].all()  # waypoints of certified plans are valid
     for x, v in zip(data.x[:20], data.valid[:20], strict=True):
         assert seated.validity.is_valid(x).valid == v
+
+
+def test_checker_refuses_malformed_states_by_name(small_checkpoint):
+    checker = LearnedChecker(small_checkpoint, "f1")
+    with pytest.raises(ValueError, match=r"shape \(N, 10\)"):
+        checker.probability(np.zeros((2, 9)))
+    bad = np.zeros((3, 10))
+    bad[2, 4] = np.inf
+    with pytest.raises(ValueError, match="state 2 holds NaN or infinite"):
+        checker.probability(bad)
+    assert checker.probability(np.zeros((0, 10))).shape == (0,)
