@@ -236,6 +236,8 @@ class CheckerNet(nn.Module):
                 z = torch.addmm(layer.bias, z, layer.weight.T)
             elif isinstance(layer, nn.ReLU):
                 z = torch.relu(z)
+            elif not isinstance(layer, nn.Dropout):  # any other layer, as it is
+                z = layer(z)
         return z
 
     def predict(self, x: np.ndarray, batch: int = INFERENCE_BATCH) -> tuple[np.ndarray, np.ndarray]:
