@@ -55,6 +55,17 @@ def manifold_states(system: CoupledSystem, n: int, rng: np.random.Generator) -> 
     return np.array(out)
 
 
+def machine_line() -> str:
+    """The machine, its load and the versions that set the costs, as the benchmarks print it."""
+    import torch
+
+    return (
+        f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} cores, load "
+        f"{' '.join(f'{v:.1f}' for v in os.getloadavg())}; python {platform.python_version()}, "
+        f"numpy {np.__version__}, torch {torch.__version__}"
+    )
+
+
 def cpu_per_state(f: Callable[[], object], n: int) -> tuple[float, object]:
     """CPU time [s] per state of one call of ``f`` on ``n`` states, and its result."""
     t = time.process_time()
@@ -288,11 +299,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     shown = sys.argv[1:] if argv is None else argv
     print(f"command: python -m eval.bench_validity {' '.join(shown)}")
-    print(
-        f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} cores, load "
-        f"{' '.join(f'{v:.1f}' for v in os.getloadavg())}; python {platform.python_version()}, "
-        f"numpy {np.__version__}, torch {torch.__version__}"
-    )
+    print(machine_line())
     scenes = ("supine", "seated") if args.scene == "all" else (args.scene,)
     rows = []
     for scene in scenes:

@@ -20,24 +20,17 @@ import argparse
 import json
 import math
 import os
-import platform
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
+from eval.bench_validity import cpu_per_state, machine_line
 from eval.output import check_output_path, write_atomic
 from toolkit.errors import ToolkitError
 
 GOAL_AUROC = 0.999
 GOAL_RATIO = 10.0  # times cheaper than the one-state test
-
-
-def _cpu_per_state(f, n: int) -> float:
-    t = time.process_time()
-    f()
-    return (time.process_time() - t) / n
 
 
 def rows(args: argparse.Namespace) -> dict:
@@ -48,20 +41,20 @@ def rows(args: argparse.Namespace) -> dict:
 
     held = Dataset.load(args.held_out)
     train = Dataset.concatenate([Dataset.load(p) for p in args.train]) if args.train else None
+    trained_on = train.digest() if train is not None else None
     system = CoupledSystem(held.scene)
     on_manifold = np.isin(held.source, ("projected", "failed_projection"))
     xs = held.x[on_manifold][: args.test_states]
     if not len(xs):
         raise ToolkitError(f"{args.held_out} holds no states on the contact manifold")
     system.validity.is_valid(xs[0])
-    one = _cpu_per_state(lambda: [system.validity.is_valid(x) for x in xs], len(xs))
+    one, _ = cpu_per_state(lambda: [system.validity.is_valid(x) for x in xs], len(xs))
     out = []
     for path in args.checkpoint:
         checker = LearnedChecker(path, "f1", scene=held.scene)
         config = checker.checkpoint.config
         checker.probability(held.x[:256])
-        p = checker.probability(held.x)
-        cost = _cpu_per_state(lambda c=checker: c.probability(held.x), len(held))
+        cost, p = cpu_per_state(lambda c=checker: c.probability(held.x), len(held))
         row = {
             "checkpoint": os.path.basename(path),
             "features": config.features,
@@ -74,7 +67,7 @@ def rows(args: argparse.Namespace) -> dict:
             "states_per_s": 1.0 / cost,
             "vs_one_state": one / cost,
         }
-        if train is not None and train.digest() == checker.checkpoint.dataset_sha256:
+        if train is not None and trained_on == checker.checkpoint.dataset_sha256:
             _, val = split(len(train), config)
             t = fpr_threshold(checker.probability(train.x[val]), train.valid[val], args.max_fpr)
             pred = p >= t.threshold
@@ -174,10 +167,7 @@ def main(argv: list[str] | None = None) -> int:
         torch.set_num_threads(1)
         shown = sys.argv[1:] if argv is None else argv
         print(f"command: python -m eval.tradeoff {' '.join(shown)}")
-        print(
-            f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} cores, load "
-            f"{' '.join(f'{v:.1f}' for v in os.getloadavg())}"
-        )
+        print(machine_line())
         result = rows(args)
         print(table(result))
         if args.json:
