@@ -58,12 +58,12 @@ def fast_features(
     decimetres) and `distance_features` of the pair distances of ``distances`` (a
     `FastDistances`). Computed components first (every array (..., N)), so that each op runs
     over contiguous rows of the batch; the grasp errors in float64 (see below)."""
-    x64 = x.to(torch.float64)
-    x = x.to(torch.float32)
-    rot, pos = kin.frames(x)  # (3, 3, J + 1, N), (3, J + 1, N)
-    # the grasp errors in float64 (in float32 the chain leaves ~1e-7 of noise on the manifold,
-    # whose log would be a feature of rounding), stored as float32 like the rest
-    Rg, pg = kin.grasp_frames(*kin.frames(x64))  # (3, 3, 2, N), (3, 2, N)
+    # one forward kinematics in float64: the grasp errors from it (in float32 the chain leaves
+    # ~1e-7 of noise on the manifold, whose log would be a feature of rounding), everything
+    # else from its float32 copy
+    rot64, pos64 = kin.frames(x.to(torch.float64))  # (3, 3, J + 1, N), (3, J + 1, N)
+    Rg, pg = kin.grasp_frames(rot64, pos64)  # (3, 3, 2, N), (3, 2, N)
+    x, rot, pos = x.to(torch.float32), rot64.to(torch.float32), pos64.to(torch.float32)
     d, ends = distances(x, rot, pos)
     dp = pg[:, 1] - pg[:, 0]  # (3, N)
     Rr, Rh = Rg[:, :, 0], Rg[:, :, 1]
