@@ -3,13 +3,15 @@
     python -m eval.bench_plan --scene supine --trials 50
     python -m eval.bench_plan --scene all --trials 10 --variants all --json bench.json
     python -m eval.bench_plan --scene all --trials 50 --edge-check both
+    python -m eval.bench_plan --scene SCENE.toml --trials 50 --lattice both
 
 Each trial plans from the scene's rest pose to a goal drawn by `planners.sample_goal` with the
 trial's own seed, so every variant sees the same queries. Projection statistics come from random
 samples drawn the way each projector is used: the paper's sampler (uniform robot angles, the arm at
 rest) for ``handshake`` and ``dls``, uniform arm angles for ``analytic``. ``--edge-check both`` runs
 every crrtc variant with each of `planners.crrtc.EDGE_CHECKS` (one-state or batched chart edge
-checks), one after the other in this process, on the same queries.
+checks), one after the other in this process, on the same queries; ``--lattice both`` likewise
+runs them with and without the lattice stage of chart steering (`planners.lattice`).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import sys
 import time
 from dataclasses import dataclass
@@ -42,11 +45,13 @@ class Variant:
     projector: str
     sampler: str = "human"
     edge_check: str = "single"
+    lattice: bool = True  # crrtc's lattice stage (chart steering only)
 
     @property
     def label(self) -> str:
         extra = "" if self.sampler == "human" else f"/{self.sampler}-sampler"
         extra += "" if self.edge_check == "single" else f"/{self.edge_check}-edges"
+        extra += "" if self.lattice or self.space != "chart" else "/no-lattice"
         return f"{self.planner}/{self.space}/{self.projector}{extra}"
 
 
@@ -114,9 +119,13 @@ def run_variant(
     is then the number of queries planned.
     """
     start = system.rest_state()
-    times, ok, calls, succ, pos, rot = [], 0, 0, 0, [], []
+    times, ok, calls, succ, pos, rot, unsolved = [], 0, 0, 0, [], [], []
     options = (
-        CRRTConnectOptions(sampler=variant.sampler, edge_check=variant.edge_check)
+        CRRTConnectOptions(
+            sampler=variant.sampler,
+            edge_check=variant.edge_check,
+            lattice_after_s=CRRTConnectOptions.lattice_after_s if variant.lattice else math.inf,
+        )
         if variant.planner == "crrtc"
         else None
     )
@@ -141,6 +150,8 @@ def run_variant(
         )
         times.append(r.planning_time_s)
         ok += r.success
+        if not r.success:
+            unsolved.append(i)
         calls += r.projection_calls
         succ += r.projection_successes
         if r.success:
@@ -159,6 +170,7 @@ def run_variant(
         "planner_projection_success_rate": succ / calls if calls else float("nan"),
         "max_contact_pos_error_m": float(max(pos)) if pos else float("nan"),
         "max_contact_rot_error_rad": float(max(rot)) if rot else float("nan"),
+        "unsolved_queries": unsolved,
     }
 
 
@@ -176,6 +188,9 @@ def format_table(rows: list[dict], proj: list[dict]) -> str:
             f"{r['planner_projection_success_rate']:8.3f} {r['max_contact_pos_error_m']:10.1e} "
             f"{r['max_contact_rot_error_rad']:11.1e}"
         )
+    for r in rows:
+        if r.get("unsolved_queries"):
+            lines.append(f"unsolved ({r['scene']} {r['variant']}): queries {r['unsolved_queries']}")
     lines.append("")
     head2 = (
         f"{'scene':7} {'projector':10} {'samples':>8} {'converged':>10} {'valid':>7} "
@@ -206,6 +221,13 @@ def main(argv: list[str] | None = None) -> int:
         default="single",
         help="crrtc's chart edge checks: one-state, batched, or both (every crrtc variant twice)",
     )
+    ap.add_argument(
+        "--lattice",
+        choices=("on", "off", "both"),
+        default="on",
+        help="crrtc's lattice stage for chart steering (planners.lattice): on (default), off, or "
+        "both (every chart variant twice)",
+    )
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     if args.trials < 1:
@@ -222,6 +244,12 @@ def main(argv: list[str] | None = None) -> int:
         dataclasses.replace(v, edge_check=c) if v.planner == "crrtc" else v
         for v in variants
         for c in (checks if v.planner == "crrtc" else checks[:1])
+    )
+    lattices = {"on": (True,), "off": (False,), "both": (True, False)}[args.lattice]
+    variants = tuple(
+        dataclasses.replace(v, lattice=on)
+        for v in variants
+        for on in (lattices if v.space == "chart" else (True,))
     )
     rows, proj = [], []
     for name in scenes:

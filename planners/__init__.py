@@ -3,6 +3,7 @@
 from planners.checker_mode import CHECKER_MODES, StateChecker
 from planners.crrtc import CRRTConnect, CRRTConnectOptions
 from planners.goals import sample_goal, start_state
+from planners.lattice import LatticeResult, LatticeSearch
 from planners.mppi import MPPIPlanner
 from planners.mppi_options import MPPIOptions
 from planners.ompl_adapter import OMPLOptions
@@ -17,6 +18,8 @@ __all__ = [
     "CRRTConnect",
     "CRRTConnectOptions",
     "Certification",
+    "LatticeResult",
+    "LatticeSearch",
     "MPPIOptions",
     "MPPIPlanner",
     "OMPLOptions",

@@ -24,6 +24,11 @@ pays off from about 16 states; 82-90 % of the waypoints lie on edges of 24 or mo
 waypoints a batch finds are remembered in the query's `MemoizedValidity`, so that the path's
 certification does not check them again. Joint steering checks one by one in both.
 
+Narrow passages (``lattice_after_s``): a chart search still unsolved after a second goes on as a
+bidirectional weighted A* over a lattice of arm angles (`planners.lattice`), whose edges are chart
+edges. Random trees rarely thread a passage a few lattice steps wide; a search that fills the
+region around its roots walks through it. Queries solved within the first second are unchanged.
+
 Steering also stops at the search's time limit, so that the search ends within one projection of
 it (a connection toward a far target can otherwise run for seconds of short projected steps).
 
@@ -42,6 +47,7 @@ from itertools import islice, takewhile
 import numpy as np
 
 from planners.checker_mode import CHECKER_MODES, StateChecker, checker_mode
+from planners.lattice import LatticeSearch
 from planners.result import SearchResult
 from toolkit import ArgumentError, CoupledSystem, UnknownNameError
 from toolkit.batched_validity import batched_validity
@@ -73,6 +79,12 @@ class CRRTConnectOptions:
         bias_candidates: Candidates per extension in ``bias`` mode.
         edge_check: How chart edges are checked: ``single`` (each waypoint as it is made) or
             ``batched`` (chunks of waypoints in one batch); the same plans either way.
+        lattice_after_s: With ``chart`` steering, a search still unsolved after this long [s]
+            goes on as a bidirectional A* over a lattice of arm angles (`planners.lattice`) for
+            the rest of its time limit; ``math.inf`` never does. If the lattice runs out of points
+            first, the trees grow again.
+        lattice_step_rad: The lattice's spacing [rad].
+        lattice_weight: The lattice search's heuristic weight (>= 1; 1 is plain A*).
     """
 
     sampler: str = "human"
@@ -85,6 +97,9 @@ class CRRTConnectOptions:
     checker_mode: str = "off"
     bias_candidates: int = 5
     edge_check: str = "single"
+    lattice_after_s: float = 1.0
+    lattice_step_rad: float = math.radians(15.0)
+    lattice_weight: float = 1.5
 
     def __post_init__(self) -> None:
         if self.edge_check not in EDGE_CHECKS:
@@ -95,6 +110,13 @@ class CRRTConnectOptions:
             raise UnknownNameError("sampler", self.sampler, SAMPLER_NAMES)
         if not 0.0 < self.waypoint_step_rad <= 0.5 or self.extend_step_rad <= 0.0:
             raise ValueError("step sizes must be positive (waypoint step at most 0.5 rad)")
+        for name, ok in (
+            ("lattice_after_s", self.lattice_after_s >= 0.0),  # math.inf: never
+            ("lattice_step_rad", 0.0 < self.lattice_step_rad < math.inf),
+            ("lattice_weight", 1.0 <= self.lattice_weight < math.inf),
+        ):
+            if not ok:
+                raise ArgumentError(name, f"out of range: {getattr(self, name)}")
 
 
 class _Tree:
@@ -204,6 +226,7 @@ class CRRTConnect:
         self.projection_calls = 0
         self.projection_successes = 0
         self._t_end = math.inf  # `time.perf_counter` value at which steering stops
+        self._lattice_stats: dict[str, float] = {}
 
     def _out_of_time(self) -> bool:
         return time.perf_counter() >= self._t_end
@@ -397,6 +420,7 @@ class CRRTConnect:
         t_end = self._t_end = time.perf_counter() + time_limit_s
         self.projection_calls = self.projection_successes = 0
         self.mode.stats = {}
+        self._lattice_stats = {}
         key = slice(6, 10) if self.steer == "chart" else slice(0, 6)
         trees = (_Tree([start], key), _Tree(list(goals), key))
         it = 0
@@ -406,7 +430,16 @@ class CRRTConnect:
                 if edge and self._offset(edge[-1], goal) is not None:
                     return self._result(True, [start, *edge], "", trees, it)
         a, b = trees
+        t_lattice = time.perf_counter() + self.options.lattice_after_s
+        if self.steer != "chart":
+            t_lattice = math.inf
         while time.perf_counter() < t_end:
+            if time.perf_counter() >= t_lattice:
+                t_lattice = math.inf
+                found = self._lattice(start, goals, trees, it)
+                if found is not None:
+                    return found
+                continue
             it += 1
             if self.options.root_bias > 0.0 and rng.random() < self.options.root_bias:
                 root = b.nodes[int(rng.integers(b.n_roots))].copy()
@@ -443,6 +476,31 @@ class CRRTConnect:
             a, b = b, a
         return self._result(False, [], f"time limit of {time_limit_s} s reached", trees, it)
 
+    def _lattice(
+        self, start: np.ndarray, goals: list[np.ndarray], trees: tuple[_Tree, _Tree], it: int
+    ) -> SearchResult | None:
+        """The lattice stage (`planners.lattice`): its result if it finds a path, else None."""
+        t0 = time.perf_counter()
+        search = LatticeSearch(
+            self._steer,
+            self._offset,
+            self._join,
+            self._lower,
+            self._upper,
+            self.options.lattice_step_rad,
+            self.options.lattice_weight,
+        )
+        found = search.solve(start, goals, self._out_of_time)
+        self._lattice_stats = {
+            "lattice_points": float(sum(found.points)),
+            "lattice_edges": float(found.edges),
+            "lattice_time_s": time.perf_counter() - t0,
+            "lattice_exhausted": float(found.exhausted),
+        }
+        if found.goal_index < 0:
+            return None
+        return self._result(True, list(found.path), "", trees, it)
+
     def _join(
         self,
         part_a: list[np.ndarray],
@@ -477,5 +535,5 @@ class CRRTConnect:
             self.projection_calls,
             self.projection_successes,
             it,
-            dict(self.mode.stats),
+            {**self.mode.stats, **self._lattice_stats},
         )

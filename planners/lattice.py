@@ -1,0 +1,278 @@
+"""Bidirectional weighted A* over a lattice of arm angles: the chart planner's narrow-passage stage.
+
+The contact manifold's chart is the arm's four angles ``q_H`` (the robot follows in closed form),
+so a regular lattice over ``q_H`` covers it. Lattice points lie ``step_rad`` apart on each axis,
+anchored at the start's arm angles; two points are neighbours when they differ by one step on one
+axis. An edge is a chart edge (the caller's ``steer``), so every waypoint on it is valid and the
+robot moves continuously; an edge is kept only when it reaches its end.
+
+Two searches grow at once, from the start and from the goals (the goals join the lattice through
+the corners of the lattice cell they lie in), each ordered by ``g + weight * h`` with ``h`` the L1
+distance in ``q_H`` to the other side's first root. They meet at a lattice point both reached with
+the same robot configuration (`offset` not None), or when one side reaches a root of the other
+directly. Random trees miss passages a few lattice steps wide, where a search that fills the
+region near its roots first walks through them; the weight trades that completeness for speed.
+Within the time limit the search is complete at the lattice's resolution.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+Key = tuple[int, ...]  # a lattice point: steps from the start's arm angles on each axis
+Steer = Callable[[np.ndarray, np.ndarray, float], list[np.ndarray]]
+Offset = Callable[[np.ndarray, np.ndarray], "np.ndarray | None"]
+ROOT: Key = (1 << 30, 0, 0, 0)  # parent key of a root (no lattice point is this far out)
+
+
+@dataclass
+class _Side:
+    """One search: its roots, the lattice points it reached and its open list."""
+
+    roots: list[np.ndarray]
+    toward_rad: np.ndarray  # arm angles of the other side's first root [rad]
+    states: dict[Key, np.ndarray] = field(default_factory=dict)
+    cost: dict[Key, float] = field(default_factory=dict)
+    parent: dict[Key, tuple[Key, int]] = field(default_factory=dict)  # (parent, root index)
+    edges: dict[Key, list[np.ndarray]] = field(default_factory=dict)  # from the parent, end incl.
+    heap: list[tuple[float, int, Key]] = field(default_factory=list)
+    closed: set[Key] = field(default_factory=set)
+
+    def root_of(self, key: Key) -> int:
+        """Index of the root whose search reached lattice point ``key``."""
+        while self.parent[key][0] != ROOT:
+            key = self.parent[key][0]
+        return self.parent[key][1]
+
+    def chain(self, key: Key) -> list[np.ndarray]:
+        """Waypoints from this side's root to lattice point ``key``, both included."""
+        parts = []
+        while self.parent[key][0] != ROOT:
+            parts.append(self.edges[key])
+            key = self.parent[key][0]
+        parts.append(self.edges[key])
+        parts.append([self.roots[self.parent[key][1]]])
+        return [x for part in reversed(parts) for x in part]
+
+
+@dataclass(frozen=True)
+class LatticeResult:
+    """What `LatticeSearch.solve` found.
+
+    Attributes:
+        path: Start-to-goal waypoints (n, 10) [rad], the goal side shifted by whole robot turns to
+            meet the start side; empty when nothing was found.
+        goal_index: Index of the goal reached (-1 when nothing was found).
+        points: Lattice points reached by the start and the goal side.
+        edges: Chart edges tried.
+        exhausted: True when both open lists ran empty (no path at this resolution).
+    """
+
+    path: np.ndarray
+    goal_index: int
+    points: tuple[int, int]
+    edges: int
+    exhausted: bool
+
+
+Join = Callable[[list[np.ndarray], list[np.ndarray], np.ndarray, bool], "list[np.ndarray] | None"]
+# one lattice step along one axis, either way
+MOVES: tuple[Key, ...] = tuple(
+    tuple(sign if axis == k else 0 for k in range(4)) for axis in range(4) for sign in (-1, 1)
+)
+
+
+class LatticeSearch:
+    """Bidirectional weighted A* on the arm-angle lattice (see the module docstring).
+
+    Args:
+        steer: Chart steering ``(from_state, toward_state, max_dist) -> waypoints`` (each valid,
+            the first one after ``from_state``, stopping at the first invalid one).
+        offset: ``offset(a, b)``: ``a - b`` when ``a`` and ``b`` are the same configuration (robot
+            angles may differ by whole turns), else None.
+        join: ``join(part_a, part_b, offset, a_is_start)``: the start-to-goal path from one
+            side's waypoints (root to meeting point) and the other's (after the meeting point to
+            its root), ``offset`` being side A's state minus side B's there; None when the shift
+            leaves the limits (`CRRTConnect`'s own join).
+        lower, upper: State limits (10,) [rad]; lattice points lie inside the arm's.
+        step_rad: Lattice spacing [rad].
+        weight: Heuristic weight (1 is plain A*; larger is greedier).
+    """
+
+    def __init__(
+        self,
+        steer: Steer,
+        offset: Offset,
+        join: Join,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        step_rad: float,
+        weight: float,
+    ) -> None:
+        if not step_rad > 0.0 or not weight >= 1.0:
+            raise ValueError(f"need step_rad > 0 and weight >= 1, got {step_rad}, {weight}")
+        self._steer = steer
+        self._offset = offset
+        self._join = join
+        self._lower = np.asarray(lower, dtype=float)[6:]
+        self._upper = np.asarray(upper, dtype=float)[6:]
+        self.step_rad = step_rad
+        self.weight = weight
+        self._count = itertools.count()
+        self._origin = np.zeros(4)
+        self.edges_tried = 0
+
+    def _q(self, key: Key) -> np.ndarray:
+        return self._origin + np.array(key, dtype=float) * self.step_rad
+
+    def _inside(self, q_H: np.ndarray) -> bool:
+        return bool(np.all(q_H >= self._lower - 1e-12) and np.all(q_H <= self._upper + 1e-12))
+
+    def _reach(self, x: np.ndarray, q_H: np.ndarray) -> list[np.ndarray] | None:
+        """The chart edge from ``x`` to the arm angles ``q_H`` if it gets there, else None."""
+        self.edges_tried += 1
+        target = x.copy()
+        target[6:] = q_H
+        edge = self._steer(x, target, math.inf)
+        if edge and np.abs(edge[-1][6:] - q_H).max() <= 1e-9:
+            return edge
+        return None
+
+    def _push(
+        self,
+        side: _Side,
+        key: Key,
+        state: np.ndarray,
+        g: float,
+        parent: tuple[Key, int],
+        edge: list[np.ndarray],
+    ) -> None:
+        side.states[key] = state
+        side.cost[key] = g
+        side.parent[key] = parent
+        side.edges[key] = edge
+        h = float(np.abs(state[6:] - side.toward_rad).sum())
+        heapq.heappush(side.heap, (g + self.weight * h, next(self._count), key))
+
+    def _attach(self, side: _Side) -> None:
+        """Join each root to the lattice points at the corners of its lattice cell."""
+        for r, root in enumerate(side.roots):
+            base = np.floor((root[6:] - self._origin) / self.step_rad + 1e-9).astype(int)
+            for corner in itertools.product((0, 1), repeat=4):
+                key: Key = tuple(int(v) for v in base + np.array(corner))
+                q = self._q(key)
+                g = float(np.abs(q - root[6:]).sum())
+                if not self._inside(q) or side.cost.get(key, math.inf) <= g:
+                    continue
+                if np.abs(q - root[6:]).max() <= 1e-12:
+                    self._push(side, key, root, 0.0, (ROOT, r), [])
+                    continue
+                edge = self._reach(root, q)
+                if edge is not None:
+                    self._push(side, key, edge[-1], g, (ROOT, r), edge)
+
+    def solve(
+        self, start: np.ndarray, goals: list[np.ndarray], out_of_time: Callable[[], bool]
+    ) -> LatticeResult:
+        """Search from ``start`` to any of ``goals`` until a path is found, the lattice is
+        exhausted or ``out_of_time()``."""
+        self._origin = np.asarray(start, dtype=float)[6:].copy()
+        self.edges_tried = 0
+        turn = 0
+        sides = (_Side([start], goals[0][6:]), _Side(list(goals), start[6:]))
+        for side in sides:
+            self._attach(side)
+        while not out_of_time() and (sides[0].heap or sides[1].heap):
+            # the side with the shorter open list grows: a search boxed in near its roots gets
+            # the expansions it needs to find the way out
+            me = turn % 2  # the sides take turns
+            turn += 1
+            if not sides[me].heap:
+                continue
+            side, other = sides[me], sides[1 - me]
+            key = heapq.heappop(side.heap)[2]
+            if key in side.closed:
+                continue
+            side.closed.add(key)
+            found = self._to_other_roots(sides, me, key)
+            if found is not None:
+                return found
+            for move in MOVES:
+                nkey: Key = tuple(a + b for a, b in zip(key, move, strict=True))
+                q = self._q(nkey)
+                g = side.cost[key] + self.step_rad
+                if not self._inside(q) or side.cost.get(nkey, math.inf) <= g:
+                    continue
+                edge = self._reach(side.states[key], q)
+                if edge is None:
+                    continue
+                self._push(side, nkey, edge[-1], g, (key, -1), edge)
+                if nkey in other.states:
+                    offset = self._offset(edge[-1], other.states[nkey])
+                    if offset is not None:
+                        part_b = other.chain(nkey)[::-1][1:]
+                        found = self._found(sides, me, nkey, side.chain(nkey), part_b, offset, nkey)
+                        if found is not None:
+                            return found
+                if out_of_time():
+                    break
+        exhausted = not sides[0].heap and not sides[1].heap
+        return self._outcome(np.empty((0, 10)), -1, sides, exhausted)
+
+    def _to_other_roots(
+        self, sides: tuple[_Side, _Side], me: int, key: Key
+    ) -> LatticeResult | None:
+        """Try the chart edge from lattice point ``key`` to each root of the other side within two
+        lattice steps."""
+        side, other = sides[me], sides[1 - me]
+        x = side.states[key]
+        for r, root in enumerate(other.roots):
+            if np.abs(root[6:] - x[6:]).max() > 2.0 * self.step_rad:
+                continue
+            at_root = np.abs(root[6:] - x[6:]).max() <= 1e-12
+            edge = [] if at_root else self._reach(x, root[6:])
+            offset = None if edge is None else self._offset(edge[-1] if edge else x, root)
+            if offset is None:
+                continue
+            found = self._found(sides, me, key, side.chain(key) + edge, [], offset, None, r)
+            if found is not None:
+                return found
+        return None
+
+    def _found(
+        self,
+        sides: tuple[_Side, _Side],
+        me: int,
+        own_key: Key,
+        part_a: list[np.ndarray],
+        part_b: list[np.ndarray],
+        offset: np.ndarray,
+        other_key: Key | None,
+        other_root: int = 0,
+    ) -> LatticeResult | None:
+        """The result of side ``me`` (waypoints ``part_a``, root to the meeting point, which it
+        reached at lattice point ``own_key``) meeting the other side (``part_b``: its waypoints
+        after the meeting point; ``other_key`` its lattice point there, or None at its root
+        ``other_root``); None when the shift leaves the limits."""
+        path = self._join(part_a, part_b, offset, me == 0)
+        if path is None:
+            return None
+        if me == 1:
+            goal_index = sides[1].root_of(own_key)
+        elif other_key is None:
+            goal_index = other_root
+        else:
+            goal_index = sides[1].root_of(other_key)
+        return self._outcome(np.array(path), goal_index, sides, False)
+
+    def _outcome(
+        self, path: np.ndarray, goal_index: int, sides: tuple[_Side, _Side], exhausted: bool
+    ) -> LatticeResult:
+        points = (len(sides[0].states), len(sides[1].states))
+        return LatticeResult(path, goal_index, points, self.edges_tried, exhausted)

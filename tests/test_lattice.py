@@ -1,0 +1,184 @@
+"""The lattice stage of chart steering: a narrow passage in known geometry, then the real system."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from eval import bench_plan
+from planners import CRRTConnectOptions, plan, sample_goal
+from planners.lattice import LatticeSearch
+from toolkit import JOINT_NAMES, ArgumentError, export_urdf
+
+STEP = 0.05  # toy waypoint step [rad]
+LOWER = np.r_[np.zeros(6), -0.2, -1.0, -0.4, -0.4]
+UPPER = np.r_[np.zeros(6), 1.4, 1.0, 0.4, 0.4]
+
+
+def wall_blocks(q_H: np.ndarray, hole: bool) -> bool:
+    """A wall across the first arm angle (0.35 <= q0 <= 0.65) with, optionally, one hole of
+    half-width 0.15 around q1 = 0.3, q2 = q3 = 0."""
+    if not 0.35 <= q_H[0] <= 0.65:
+        return False
+    in_hole = abs(q_H[1] - 0.3) < 0.15 and abs(q_H[2]) < 0.15 and abs(q_H[3]) < 0.15
+    return not (hole and in_hole)
+
+
+class Toy:
+    """Straight-line steering in q_H through the wall (robot angles fixed at zero)."""
+
+    def __init__(self, hole: bool) -> None:
+        self.hole = hole
+        self.stop = False
+
+    def steer(self, a: np.ndarray, b: np.ndarray, max_dist: float) -> list[np.ndarray]:
+        d = b[6:] - a[6:]
+        n = max(1, math.ceil(np.abs(d).max() / STEP))
+        out = []
+        for k in range(1, n + 1):
+            x = a.copy()
+            x[6:] = a[6:] + d * (k / n)
+            if wall_blocks(x[6:], self.hole):
+                break
+            out.append(x)
+        return out
+
+    @staticmethod
+    def offset(a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+        return a - b if np.abs(a - b).max() <= 1e-9 else None
+
+    @staticmethod
+    def join(part_a, part_b, offset, a_is_start):
+        if a_is_start:
+            return part_a + [x + offset for x in part_b]
+        return ([x - offset for x in part_a] + part_b)[::-1]
+
+    def search(self, step: float = 0.2) -> LatticeSearch:
+        return LatticeSearch(self.steer, self.offset, self.join, LOWER, UPPER, step, 1.5)
+
+
+def state(*q_H: float) -> np.ndarray:
+    return np.r_[np.zeros(6), q_H]
+
+
+def test_the_lattice_finds_the_hole_in_a_wall():
+    toy = Toy(hole=True)
+    start, goal = state(0.0, -0.5, 0.0, 0.0), state(1.0, -0.5, 0.1, 0.0)
+    assert len(toy.steer(start, goal, math.inf)) < 10  # the straight line hits the wall
+    found = toy.search().solve(start, [goal], lambda: False)
+    path = found.path
+    assert found.goal_index == 0 and not found.exhausted
+    np.testing.assert_array_equal(path[0], start)
+    np.testing.assert_allclose(path[-1], goal, atol=1e-12)
+    assert np.abs(np.diff(path, axis=0)).max() <= STEP + 1e-12  # made of steered waypoints
+    assert not any(wall_blocks(x[6:], True) for x in path)
+    crossing = path[(path[:, 6] >= 0.35) & (path[:, 6] <= 0.65)]
+    assert len(crossing) > 0 and np.all(np.abs(crossing[:, 7] - 0.3) < 0.15)  # through the hole
+    assert np.all(path >= LOWER - 1e-12) and np.all(path <= UPPER + 1e-12)
+
+
+@pytest.mark.parametrize("goal_q", [(1.0, -0.5, 0.1, 0.0), (0.2, 0.6, -0.3, 0.2)])
+def test_a_goal_held_a_whole_turn_away_is_met_by_shifting_the_goal_side(goal_q):
+    """The goal's first robot angle is 2 pi (the same robot as 0, the start's): the goal side's
+    half of the path is shifted by the whole turn, so the path is continuous from the start."""
+    toy = Toy(hole=True)
+    toy.offset = wrapped_offset
+    start, goal = state(0.0, -0.5, 0.0, 0.0), state(*goal_q)
+    goal[0] = 2.0 * math.pi
+    found = toy.search().solve(start, [goal], lambda: False)
+    path = found.path
+    np.testing.assert_array_equal(path[0], start)
+    np.testing.assert_allclose(path[-1][6:], goal[6:], atol=1e-12)
+    assert path[-1][0] == 0.0  # the goal, one turn back
+    assert np.abs(np.diff(path, axis=0)).max() <= STEP + 1e-12
+
+
+def wrapped_offset(a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+    """``a - b`` when the two differ by whole turns of the robot's angles only."""
+    d = a - b
+    turns = np.round(d / (2.0 * math.pi))
+    turns[6:] = 0.0
+    return 2.0 * math.pi * turns if np.abs(d - 2.0 * math.pi * turns).max() <= 1e-9 else None
+
+
+def test_no_hole_exhausts_the_lattice_and_returns_nothing():
+    toy = Toy(hole=False)
+    start, goal = state(0.0, -0.5, 0.0, 0.0), state(1.0, -0.5, 0.1, 0.0)
+    found = toy.search().solve(start, [goal], lambda: False)
+    assert found.exhausted and found.goal_index == -1 and found.path.shape == (0, 10)
+    # every lattice point on the start's side of the wall was reached, inside the limits:
+    # q0 in {-0.2, 0, 0.2}, q1 in {-0.9, -0.7, ..., 0.9}, q2 and q3 in {-0.4, ..., 0.4}
+    assert found.points[0] == 3 * 10 * 5 * 5
+
+
+def test_the_goal_that_can_be_reached_is_the_one_returned():
+    toy = Toy(hole=False)
+    start = state(0.0, -0.5, 0.0, 0.0)
+    beyond, near = state(1.0, -0.5, 0.1, 0.0), state(0.1, 0.7, -0.3, 0.2)
+    found = toy.search().solve(start, [beyond, near], lambda: False)
+    assert found.goal_index == 1
+    np.testing.assert_allclose(found.path[-1], near, atol=1e-12)
+
+
+def test_the_search_stops_when_time_is_out():
+    toy = Toy(hole=True)
+    calls = {"n": 0}
+
+    def out_of_time() -> bool:
+        calls["n"] += 1
+        return calls["n"] > 3
+
+    found = toy.search(step=0.1).solve(state(0, -0.5, 0, 0), [state(1, -0.5, 0, 0)], out_of_time)
+    assert found.goal_index == -1 and not found.exhausted
+
+
+def test_lattice_options_are_validated():
+    for bad in (
+        {"lattice_after_s": -1.0},
+        {"lattice_after_s": math.nan},
+        {"lattice_step_rad": 0.0},
+        {"lattice_step_rad": math.inf},
+        {"lattice_weight": 0.5},
+    ):
+        with pytest.raises(ArgumentError, match=next(iter(bad))):
+            CRRTConnectOptions(**bad)
+    CRRTConnectOptions(lattice_after_s=math.inf)  # never
+
+
+@pytest.mark.parametrize("scene", ["supine", "seated"])
+def test_plans_through_the_lattice_stage_are_certified(scene, request, tmp_path, pinocchio_check):
+    """With the lattice from the first moment (and no direct try), the plans come from the
+    lattice; every waypoint passes the validity test and, by plain Pinocchio on the exported
+    URDF, holds the grasp within the limits."""
+    system = request.getfixturevalue(scene)
+    urdf = export_urdf(system.scene, tmp_path / "system.urdf")
+    start = system.rest_state()
+    opts = CRRTConnectOptions(lattice_after_s=0.0, try_direct=False)
+    for k in range(2):
+        goal = sample_goal(system, np.random.default_rng(7 + k))
+        r = plan(system, start, goal, seed=k, options=opts, time_limit_s=20.0)
+        assert r.success, r.reason
+        assert r.stats["iterations"] == 0 and r.stats["lattice_points"] > 0
+        np.testing.assert_array_equal(r.path[0], start)
+        np.testing.assert_allclose(r.path[-1][6:], goal[6:], atol=1e-9)
+        step = system.scene.tolerances.max_step_rad
+        assert np.abs(np.diff(r.path, axis=0)).max() <= step + 1e-12
+        p, rot, lim = pinocchio_check(urdf, JOINT_NAMES, r.path)
+        assert p <= 1e-3 and rot <= 1e-2 and lim <= 1e-9
+        assert all(system.validity.is_valid(x).valid for x in r.path)
+
+
+def test_bench_plan_runs_with_and_without_the_lattice(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    args = ["--scene", "supine", "--trials", "2", "--lattice", "both"]
+    assert bench_plan.main([*args, "--projection-samples", "3", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["plans"]
+    assert [r["variant"] for r in rows] == [
+        "crrtc/chart/analytic",
+        "crrtc/chart/analytic/no-lattice",
+    ]
+    assert all(r["success"] == 2 and r["unsolved_queries"] == [] for r in rows)
+    assert "no-lattice" in capsys.readouterr().out
