@@ -492,7 +492,7 @@ class CRRTConnect:
         )
         found = search.solve(start, goals, self._out_of_time)
         self._lattice_stats = {
-            "lattice_points": float(sum(found.points)),
+            "lattice_states": float(sum(found.states)),
             "lattice_edges": float(found.edges),
             "lattice_time_s": time.perf_counter() - t0,
             "lattice_exhausted": float(found.exhausted),

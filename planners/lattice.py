@@ -8,9 +8,12 @@ robot moves continuously; an edge is kept only when it reaches its end.
 
 Two searches grow at once, from the start and from the goals (the goals join the lattice through
 the corners of the lattice cell they lie in), each ordered by ``g + weight * h`` with ``h`` the L1
-distance in ``q_H`` to the other side's first root. They meet at a lattice point both reached with
-the same robot configuration (`offset` not None), or when one side reaches a root of the other
-directly. Random trees miss passages a few lattice steps wide, where a search that fills the
+distance in ``q_H`` to the other side's first root. A search state is a lattice point together
+with the robot's whole turns (`turns`): going around a wrist singularity brings the robot back a
+turn further, and within the robot's joint limits only some of those windings reach the goal, so
+a point reached again with other turns is searched again. The sides meet at a lattice point both
+reached with the same robot configuration up to whole turns (`offset` not None) when the shifted
+half stays within the limits, or when one side reaches a root of the other directly. Random trees miss passages a few lattice steps wide, where a search that fills the
 region near its roots first walks through them; the weight trades that completeness for speed.
 Within the time limit the search is complete at the lattice's resolution.
 """
@@ -25,7 +28,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-Key = tuple[int, ...]  # a lattice point: steps from the start's arm angles on each axis
+# A search state: a lattice point (steps from the start's arm angles on each of the 4 axes) and
+# the robot's turns (`turns`): the same arm angles reached with the robot's wrist a whole turn
+# around is another state, from which other goals are within the joint limits.
+Key = tuple[int, ...]
 Steer = Callable[[np.ndarray, np.ndarray, float], list[np.ndarray]]
 Offset = Callable[[np.ndarray, np.ndarray], "np.ndarray | None"]
 ROOT: Key = (1 << 30, 0, 0, 0)  # parent key of a root (no lattice point is this far out)
@@ -43,6 +49,7 @@ class _Side:
     edges: dict[Key, list[np.ndarray]] = field(default_factory=dict)  # from the parent, end incl.
     heap: list[tuple[float, int, Key]] = field(default_factory=list)
     closed: set[Key] = field(default_factory=set)
+    at_point: dict[Key, list[Key]] = field(default_factory=dict)  # point -> its states
 
     def root_of(self, key: Key) -> int:
         """Index of the root whose search reached lattice point ``key``."""
@@ -69,14 +76,15 @@ class LatticeResult:
         path: Start-to-goal waypoints (n, 10) [rad], the goal side shifted by whole robot turns to
             meet the start side; empty when nothing was found.
         goal_index: Index of the goal reached (-1 when nothing was found).
-        points: Lattice points reached by the start and the goal side.
+        states: Search states (lattice point and the robot's turns) reached by the start and the
+            goal side.
         edges: Chart edges tried.
         exhausted: True when both open lists ran empty (no path at this resolution).
     """
 
     path: np.ndarray
     goal_index: int
-    points: tuple[int, int]
+    states: tuple[int, int]
     edges: int
     exhausted: bool
 
@@ -86,6 +94,11 @@ Join = Callable[[list[np.ndarray], list[np.ndarray], np.ndarray, bool], "list[np
 MOVES: tuple[Key, ...] = tuple(
     tuple(sign if axis == k else 0 for k in range(4)) for axis in range(4) for sign in (-1, 1)
 )
+
+
+def turns(x: np.ndarray) -> Key:
+    """Whole turns of each robot angle of state ``x`` out of [-pi, pi)."""
+    return tuple(int(v) for v in np.floor((x[:6] + math.pi) / (2.0 * math.pi)))
 
 
 class LatticeSearch:
@@ -129,7 +142,7 @@ class LatticeSearch:
         self.edges_tried = 0
 
     def _q(self, key: Key) -> np.ndarray:
-        return self._origin + np.array(key, dtype=float) * self.step_rad
+        return self._origin + np.array(key[:4], dtype=float) * self.step_rad
 
     def _inside(self, q_H: np.ndarray) -> bool:
         return bool(np.all(q_H >= self._lower - 1e-12) and np.all(q_H <= self._upper + 1e-12))
@@ -153,6 +166,8 @@ class LatticeSearch:
         parent: tuple[Key, int],
         edge: list[np.ndarray],
     ) -> None:
+        if key not in side.states:
+            side.at_point.setdefault(key[:4], []).append(key)
         side.states[key] = state
         side.cost[key] = g
         side.parent[key] = parent
@@ -165,17 +180,19 @@ class LatticeSearch:
         for r, root in enumerate(side.roots):
             base = np.floor((root[6:] - self._origin) / self.step_rad + 1e-9).astype(int)
             for corner in itertools.product((0, 1), repeat=4):
-                key: Key = tuple(int(v) for v in base + np.array(corner))
-                q = self._q(key)
+                point: Key = tuple(int(v) for v in base + np.array(corner))
+                q = self._q(point)
                 g = float(np.abs(q - root[6:]).sum())
-                if not self._inside(q) or side.cost.get(key, math.inf) <= g:
+                if not self._inside(q):
                     continue
-                if np.abs(q - root[6:]).max() <= 1e-12:
-                    self._push(side, key, root, 0.0, (ROOT, r), [])
+                at_root = np.abs(q - root[6:]).max() <= 1e-12
+                edge = [] if at_root else self._reach(root, q)
+                if edge is None:
                     continue
-                edge = self._reach(root, q)
-                if edge is not None:
-                    self._push(side, key, edge[-1], g, (ROOT, r), edge)
+                x = edge[-1] if edge else root
+                key = point + turns(x)
+                if side.cost.get(key, math.inf) > g:
+                    self._push(side, key, x, g, (ROOT, r), edge)
 
     def solve(
         self, start: np.ndarray, goals: list[np.ndarray], out_of_time: Callable[[], bool]
@@ -189,8 +206,6 @@ class LatticeSearch:
         for side in sides:
             self._attach(side)
         while not out_of_time() and (sides[0].heap or sides[1].heap):
-            # the side with the shorter open list grows: a search boxed in near its roots gets
-            # the expansions it needs to find the way out
             me = turn % 2  # the sides take turns
             turn += 1
             if not sides[me].heap:
@@ -203,23 +218,28 @@ class LatticeSearch:
             found = self._to_other_roots(sides, me, key)
             if found is not None:
                 return found
+            g = side.cost[key] + self.step_rad
             for move in MOVES:
-                nkey: Key = tuple(a + b for a, b in zip(key, move, strict=True))
-                q = self._q(nkey)
-                g = side.cost[key] + self.step_rad
-                if not self._inside(q) or side.cost.get(nkey, math.inf) <= g:
+                point: Key = tuple(a + b for a, b in zip(key[:4], move, strict=True))
+                q = self._q(point)
+                # skip a point this side reached as cheaply with the robot's turns unchanged
+                if not self._inside(q) or side.cost.get(point + key[4:], math.inf) <= g:
                     continue
                 edge = self._reach(side.states[key], q)
                 if edge is None:
                     continue
+                nkey = point + turns(edge[-1])
+                if side.cost.get(nkey, math.inf) <= g:
+                    continue
                 self._push(side, nkey, edge[-1], g, (key, -1), edge)
-                if nkey in other.states:
-                    offset = self._offset(edge[-1], other.states[nkey])
-                    if offset is not None:
-                        part_b = other.chain(nkey)[::-1][1:]
-                        found = self._found(sides, me, nkey, side.chain(nkey), part_b, offset, nkey)
-                        if found is not None:
-                            return found
+                for okey in other.at_point.get(point, ()):
+                    offset = self._offset(edge[-1], other.states[okey])
+                    if offset is None:
+                        continue
+                    part_b = other.chain(okey)[::-1][1:]
+                    found = self._found(sides, me, nkey, side.chain(nkey), part_b, offset, okey)
+                    if found is not None:
+                        return found
                 if out_of_time():
                     break
         exhausted = not sides[0].heap and not sides[1].heap
@@ -274,5 +294,5 @@ class LatticeSearch:
     def _outcome(
         self, path: np.ndarray, goal_index: int, sides: tuple[_Side, _Side], exhausted: bool
     ) -> LatticeResult:
-        points = (len(sides[0].states), len(sides[1].states))
-        return LatticeResult(path, goal_index, points, self.edges_tried, exhausted)
+        states = (len(sides[0].states), len(sides[1].states))
+        return LatticeResult(path, goal_index, states, self.edges_tried, exhausted)

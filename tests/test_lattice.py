@@ -111,7 +111,7 @@ def test_no_hole_exhausts_the_lattice_and_returns_nothing():
     assert found.exhausted and found.goal_index == -1 and found.path.shape == (0, 10)
     # every lattice point on the start's side of the wall was reached, inside the limits:
     # q0 in {-0.2, 0, 0.2}, q1 in {-0.9, -0.7, ..., 0.9}, q2 and q3 in {-0.4, ..., 0.4}
-    assert found.points[0] == 3 * 10 * 5 * 5
+    assert found.states[0] == 3 * 10 * 5 * 5
 
 
 def test_the_goal_that_can_be_reached_is_the_one_returned():
@@ -161,7 +161,7 @@ def test_plans_through_the_lattice_stage_are_certified(scene, request, tmp_path,
         goal = sample_goal(system, np.random.default_rng(7 + k))
         r = plan(system, start, goal, seed=k, options=opts, time_limit_s=20.0)
         assert r.success, r.reason
-        assert r.stats["iterations"] == 0 and r.stats["lattice_points"] > 0
+        assert r.stats["iterations"] == 0 and r.stats["lattice_states"] > 0
         np.testing.assert_array_equal(r.path[0], start)
         np.testing.assert_allclose(r.path[-1][6:], goal[6:], atol=1e-9)
         step = system.scene.tolerances.max_step_rad
