@@ -13,9 +13,12 @@ with the robot's whole turns (`turns`): going around a wrist singularity brings 
 turn further, and within the robot's joint limits only some of those windings reach the goal, so
 a point reached again with other turns is searched again. The sides meet at a lattice point both
 reached with the same robot configuration up to whole turns (`offset` not None) when the shifted
-half stays within the limits, or when one side reaches a root of the other directly. Random trees miss passages a few lattice steps wide, where a search that fills the
-region near its roots first walks through them; the weight trades that completeness for speed.
-Within the time limit the search is complete at the lattice's resolution.
+half stays within the limits, or when one side reaches a root of the other directly.
+
+Random trees miss passages a few lattice steps wide, where a search that fills the region near its
+roots walks through them. The weight trades completeness at the lattice's resolution for speed, and
+a passage narrower than a lattice step, or lying between the lattice's lines, can be missed: on
+the hard supine queries 10 and 15 degree lattices found every path, 12 and 18 degree ones most not.
 """
 
 from __future__ import annotations

@@ -92,3 +92,39 @@ def test_nearest_is_nearest_in_limit_branch(system: CoupledSystem) -> None:
             dist = np.where(inside, np.abs(cand - seed[:, None]), np.inf).min(axis=1)
             best = min(best, float(dist.max()))
         assert sol.distance_rad == pytest.approx(best, abs=1e-12)
+
+
+# A tool pose in ur_analytic_ik's base frame (met by a lattice search, supine goal seed 4) for
+# which the library drops a solution that does not reproduce it and prints a warning on stdout.
+WARNING_POSE = np.array(
+    [
+        [0.91649414905081, -0.200024045276832, 0.3464518091549297, 0.009640239304035875],
+        [-0.40004809055366325, -0.45824707452540514, 0.793707215497803, 0.294927566887084],
+        [-3.1452488370460553e-16, -0.8660254037844385, -0.5000000000000003, 0.16500000000000004],
+        [0.0, 0.0, 0.0, 1.0],
+    ]
+)
+
+
+def test_the_librarys_warnings_stay_off_stdout(supine, capfd):
+    """`branches` returns what the library returns for that pose, each branch reproducing the
+    pose by Pinocchio FK, and nothing reaches file descriptor 1 (where `m4c plan --json`
+    prints); Python's own stdout still works afterwards."""
+    import ur_analytic_ik
+
+    from toolkit import robot_ik
+
+    ik = supine.ik
+    raw = ur_analytic_ik.ur5.inverse_kinematics(WARNING_POSE)
+    if "incorrect IK solution" not in capfd.readouterr().out:
+        pytest.skip("this ur_analytic_ik version no longer warns for the pose")
+    T_base_tool = robot_ik._UR_BASE_TO_PIN_BASE @ WARNING_POSE  # the same rotation undoes it
+    T_world_grasp = np.linalg.inv(ik._T_base_world) @ T_base_tool @ np.linalg.inv(ik._T_grasp_tool)
+    branches = ik.branches(T_world_grasp)
+    print("after")
+    out = capfd.readouterr().out
+    assert out == "after\n"
+    assert len(branches) == len(raw) > 0
+    for q_R in branches:
+        err = pin.log6(_fk(supine, q_R).inverse() * pin.SE3(T_world_grasp)).vector
+        assert np.linalg.norm(err) < 1e-6

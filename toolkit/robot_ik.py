@@ -3,10 +3,18 @@
 Wraps ``ur_analytic_ik`` (all 8 branches). Its base frame is Pinocchio's ``base_link`` turned by
 pi about z (tested against Pinocchio FK). Since the UR5's joints span +-2 pi, each branch is
 shifted by multiples of 2 pi to the angle nearest a seed, so that paths never jump by a full turn.
+
+Near some singular poses the library finds a solution that does not reproduce the pose, drops it
+and says so on the process's standard output (C++ ``std::cout``), where it would land inside
+``m4c plan --json``. Its calls therefore run with file descriptor 1 pointed at the null device
+(`quiet_stdout`, about 1 us a call).
 """
 
 from __future__ import annotations
 
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,6 +28,26 @@ UR5_A2_M = -0.425  # DH link length of the upper arm [m]
 UR5_A3_M = -0.39225  # DH link length of the forearm [m]
 UR5_D5_M = 0.09465  # DH offset of the second wrist joint [m]
 _UR_BASE_TO_PIN_BASE = np.diag([-1.0, -1.0, 1.0, 1.0])  # rotation by pi about z
+
+
+_DEVNULL_FD: list[int] = []  # opened on first use, kept for the process
+
+
+@contextmanager
+def quiet_stdout() -> Iterator[None]:
+    """Send what native code writes to file descriptor 1 to the null device meanwhile.
+
+    Python's own ``sys.stdout`` buffer is not touched; nothing in the block may print.
+    """
+    if not _DEVNULL_FD:
+        _DEVNULL_FD.append(os.open(os.devnull, os.O_WRONLY))
+    saved = os.dup(1)
+    try:
+        os.dup2(_DEVNULL_FD[0], 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def branch_flags(q_R: np.ndarray) -> np.ndarray:
@@ -63,9 +91,9 @@ class RobotIK:
     def branches(self, T_world_grasp: np.ndarray) -> np.ndarray:
         """All branches (k, 6) [rad], angles in (-pi, pi]; k = 0 when the pose is out of reach."""
         T_base_tool = self._T_base_world @ T_world_grasp @ self._T_grasp_tool
-        sols = ur_analytic_ik.ur5.inverse_kinematics(
-            np.ascontiguousarray(_UR_BASE_TO_PIN_BASE @ T_base_tool)
-        )
+        T_lib = np.ascontiguousarray(_UR_BASE_TO_PIN_BASE @ T_base_tool)
+        with quiet_stdout():
+            sols = ur_analytic_ik.ur5.inverse_kinematics(T_lib)
         if not sols:
             return np.empty((0, 6))
         out = np.asarray(sols, dtype=float).reshape(-1, 6)
