@@ -116,8 +116,8 @@ def test_the_librarys_warnings_stay_off_stdout(supine, capfd):
 
     ik = supine.ik
     raw = ur_analytic_ik.ur5.inverse_kinematics(WARNING_POSE)
-    if "incorrect IK solution" not in capfd.readouterr().out:
-        pytest.skip("this ur_analytic_ik version no longer warns for the pose")
+    # the library itself prints (if a new version stops, `quiet_stdout` can go)
+    assert "incorrect IK solution" in capfd.readouterr().out
     T_base_tool = robot_ik._UR_BASE_TO_PIN_BASE @ WARNING_POSE  # the same rotation undoes it
     T_world_grasp = np.linalg.inv(ik._T_base_world) @ T_base_tool @ np.linalg.inv(ik._T_grasp_tool)
     branches = ik.branches(T_world_grasp)
