@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import sys
 import time
 from dataclasses import dataclass
@@ -112,11 +111,14 @@ def run_variant(
     goal_seed: int,
     progress: bool,
     max_failures: int | None = None,
+    seed_offset: int = 0,
 ) -> dict:
     """Plan ``trials`` queries with one variant; return its summary row.
 
-    With ``max_failures``, stop after that many unsolved queries plus one; ``trials`` in the row
-    is then the number of queries planned.
+    Trial ``i`` plans to goal seed ``goal_seed + i`` with planner seed ``seed_offset + i``; the
+    row's ``unsolved_queries`` lists the ``i`` of the unsolved ones. With ``max_failures``, stop
+    after that many unsolved queries plus one; ``trials`` in the row is then the number of
+    queries planned.
     """
     start = system.rest_state()
     times, ok, calls, succ, pos, rot, unsolved = [], 0, 0, 0, [], [], []
@@ -124,7 +126,9 @@ def run_variant(
         CRRTConnectOptions(
             sampler=variant.sampler,
             edge_check=variant.edge_check,
-            lattice_after_s=CRRTConnectOptions.lattice_after_s if variant.lattice else math.inf,
+            lattice_after_iterations=(
+                CRRTConnectOptions.lattice_after_iterations if variant.lattice else None
+            ),
         )
         if variant.planner == "crrtc"
         else None
@@ -145,7 +149,7 @@ def run_variant(
             space=variant.space,
             projector=variant.projector,
             time_limit_s=time_limit_s,
-            seed=i,
+            seed=seed_offset + i,
             options=options,
         )
         times.append(r.planning_time_s)
@@ -190,7 +194,10 @@ def format_table(rows: list[dict], proj: list[dict]) -> str:
         )
     for r in rows:
         if r.get("unsolved_queries"):
-            lines.append(f"unsolved ({r['scene']} {r['variant']}): queries {r['unsolved_queries']}")
+            lines.append(
+                f"unsolved ({r['scene']} {r['variant']}): trials {r['unsolved_queries']} "
+                "(trial i: goal seed --goal-seed + i)"
+            )
     lines.append("")
     head2 = (
         f"{'scene':7} {'projector':10} {'samples':>8} {'converged':>10} {'valid':>7} "
@@ -213,6 +220,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--variants", choices=("default", "all"), default="default")
     ap.add_argument("--time-limit", type=float, default=10.0, help="per query [s]")
     ap.add_argument("--goal-seed", type=int, default=1000, help="goal i uses seed goal_seed + i")
+    ap.add_argument(
+        "--seed-offset", type=int, default=0, help="trial i plans with planner seed offset + i"
+    )
     ap.add_argument("--projection-samples", type=int, default=1000)
     ap.add_argument("--json", help="also write the results to this JSON file")
     ap.add_argument(
@@ -259,7 +269,13 @@ def main(argv: list[str] | None = None) -> int:
         for v in variants:
             rows.append(
                 run_variant(
-                    system, v, args.trials, args.time_limit, args.goal_seed, not args.no_progress
+                    system,
+                    v,
+                    args.trials,
+                    args.time_limit,
+                    args.goal_seed,
+                    not args.no_progress,
+                    seed_offset=args.seed_offset,
                 )
             )
         for p in PROJECTOR_NAMES:

@@ -24,10 +24,13 @@ pays off from about 16 states; 82-90 % of the waypoints lie on edges of 24 or mo
 waypoints a batch finds are remembered in the query's `MemoizedValidity`, so that the path's
 certification does not check them again. Joint steering checks one by one in both.
 
-Narrow passages (``lattice_after_s``): a chart search still unsolved after a second goes on as a
-bidirectional weighted A* over a lattice of arm angles (`planners.lattice`), whose edges are chart
-edges. Random trees rarely thread a passage a few lattice steps wide; a search that fills the
-region around its roots walks through it. Queries solved within the first second are unchanged.
+Narrow passages (``lattice_after_iterations``): a chart search still unsolved after that many
+iterations goes on as a bidirectional weighted A* over a lattice of arm angles
+(`planners.lattice`), whose edges are chart edges. Random trees rarely thread a passage a few
+lattice steps wide; a search that fills the region around its roots walks through it. Counting
+iterations, not seconds, keeps "same seed, same plan" on any machine; queries solved in fewer
+iterations are planned as without it. The lattice draws no samples, so the ``filter`` and
+``bias`` checker modes take no part in it; ``learned`` judges its edges as any others.
 
 Steering also stops at the search's time limit, so that the search ends within one projection of
 it (a connection toward a far target can otherwise run for seconds of short projected steps).
@@ -79,10 +82,11 @@ class CRRTConnectOptions:
         bias_candidates: Candidates per extension in ``bias`` mode.
         edge_check: How chart edges are checked: ``single`` (each waypoint as it is made) or
             ``batched`` (chunks of waypoints in one batch); the same plans either way.
-        lattice_after_s: With ``chart`` steering, a search still unsolved after this long [s]
-            goes on as a bidirectional A* over a lattice of arm angles (`planners.lattice`) for
-            the rest of its time limit; ``math.inf`` never does. If the lattice runs out of points
-            first, the trees grow again.
+        lattice_after_iterations: With ``chart`` steering, a search still unsolved after this
+            many iterations (about 0.3-1 s here) goes on as a bidirectional A* over a lattice of
+            arm angles (`planners.lattice`) for the rest of its time limit; None never does. If
+            the lattice runs out of states first, the trees grow again. Joint steering ignores
+            the three ``lattice_*`` settings.
         lattice_step_rad: The lattice's spacing [rad].
         lattice_weight: The lattice search's heuristic weight (>= 1; 1 is plain A*).
     """
@@ -97,7 +101,7 @@ class CRRTConnectOptions:
     checker_mode: str = "off"
     bias_candidates: int = 5
     edge_check: str = "single"
-    lattice_after_s: float = 1.0
+    lattice_after_iterations: int | None = 300
     lattice_step_rad: float = math.radians(15.0)
     lattice_weight: float = 1.5
 
@@ -110,8 +114,9 @@ class CRRTConnectOptions:
             raise UnknownNameError("sampler", self.sampler, SAMPLER_NAMES)
         if not 0.0 < self.waypoint_step_rad <= 0.5 or self.extend_step_rad <= 0.0:
             raise ValueError("step sizes must be positive (waypoint step at most 0.5 rad)")
+        after = self.lattice_after_iterations
         for name, ok in (
-            ("lattice_after_s", self.lattice_after_s >= 0.0),  # math.inf: never
+            ("lattice_after_iterations", after is None or (type(after) is int and after >= 0)),
             ("lattice_step_rad", 0.0 < self.lattice_step_rad < math.inf),
             ("lattice_weight", 1.0 <= self.lattice_weight < math.inf),
         ):
@@ -430,12 +435,10 @@ class CRRTConnect:
                 if edge and self._offset(edge[-1], goal) is not None:
                     return self._result(True, [start, *edge], "", trees, it)
         a, b = trees
-        t_lattice = time.perf_counter() + self.options.lattice_after_s
-        if self.steer != "chart":
-            t_lattice = math.inf
+        lattice_at = self.options.lattice_after_iterations if self.steer == "chart" else None
         while time.perf_counter() < t_end:
-            if time.perf_counter() >= t_lattice:
-                t_lattice = math.inf
+            if it == lattice_at:
+                lattice_at = None
                 found = self._lattice(start, goals, trees, it)
                 if found is not None:
                     return found

@@ -9,11 +9,13 @@ robot moves continuously; an edge is kept only when it reaches its end.
 Two searches grow at once, from the start and from the goals (the goals join the lattice through
 the corners of the lattice cell they lie in), each ordered by ``g + weight * h`` with ``h`` the L1
 distance in ``q_H`` to the other side's first root. A search state is a lattice point together
-with the robot's whole turns (`turns`): going around a wrist singularity brings the robot back a
-turn further, and within the robot's joint limits only some of those windings reach the goal, so
-a point reached again with other turns is searched again. The sides meet at a lattice point both
-reached with the same robot configuration up to whole turns (`offset` not None) when the shifted
-half stays within the limits, or when one side reaches a root of the other directly.
+with the robot's angles to within `LABEL_RAD` (`robot_label`): going around a wrist singularity
+brings the robot back a whole turn further, and within the robot's joint limits only some of
+those windings reach the goal, so a point reached again with the robot otherwise is searched
+again. The sides meet at a lattice point both reached with the same robot configuration up to
+whole turns (`offset` not None) when the shifted half stays within the limits, or when one side
+reaches a root of the other directly. A state already expanded is never replaced, so every
+chain of edges stays continuous.
 
 Random trees miss passages a few lattice steps wide, where a search that fills the region near its
 roots walks through them. The weight trades completeness at the lattice's resolution for speed, and
@@ -31,10 +33,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from toolkit import ArgumentError
+
 # A search state: a lattice point (steps from the start's arm angles on each of the 4 axes) and
-# the robot's turns (`turns`): the same arm angles reached with the robot's wrist a whole turn
-# around is another state, from which other goals are within the joint limits.
+# `robot_label`: the same arm angles held with the robot's wrist a whole turn around (or on
+# another branch) is another state.
 Key = tuple[int, ...]
+LABEL_RAD = 0.25  # robot angles closer than this share a label [rad]
 Steer = Callable[[np.ndarray, np.ndarray, float], list[np.ndarray]]
 Offset = Callable[[np.ndarray, np.ndarray], "np.ndarray | None"]
 ROOT: Key = (1 << 30, 0, 0, 0)  # parent key of a root (no lattice point is this far out)
@@ -42,7 +47,7 @@ ROOT: Key = (1 << 30, 0, 0, 0)  # parent key of a root (no lattice point is this
 
 @dataclass
 class _Side:
-    """One search: its roots, the lattice points it reached and its open list."""
+    """One search: its roots, the search states it reached and its open list."""
 
     roots: list[np.ndarray]
     toward_rad: np.ndarray  # arm angles of the other side's first root [rad]
@@ -55,13 +60,13 @@ class _Side:
     at_point: dict[Key, list[Key]] = field(default_factory=dict)  # point -> its states
 
     def root_of(self, key: Key) -> int:
-        """Index of the root whose search reached lattice point ``key``."""
+        """Index of the root whose search reached state ``key``."""
         while self.parent[key][0] != ROOT:
             key = self.parent[key][0]
         return self.parent[key][1]
 
     def chain(self, key: Key) -> list[np.ndarray]:
-        """Waypoints from this side's root to lattice point ``key``, both included."""
+        """Waypoints from this side's root to state ``key``, both included."""
         parts = []
         while self.parent[key][0] != ROOT:
             parts.append(self.edges[key])
@@ -79,8 +84,8 @@ class LatticeResult:
         path: Start-to-goal waypoints (n, 10) [rad], the goal side shifted by whole robot turns to
             meet the start side; empty when nothing was found.
         goal_index: Index of the goal reached (-1 when nothing was found).
-        states: Search states (lattice point and the robot's turns) reached by the start and the
-            goal side.
+        states: Search states (lattice point and `robot_label`) reached by the start and the goal
+            side.
         edges: Chart edges tried.
         exhausted: True when both open lists ran empty (no path at this resolution).
     """
@@ -99,9 +104,10 @@ MOVES: tuple[Key, ...] = tuple(
 )
 
 
-def turns(x: np.ndarray) -> Key:
-    """Whole turns of each robot angle of state ``x`` out of [-pi, pi)."""
-    return tuple(int(v) for v in np.floor((x[:6] + math.pi) / (2.0 * math.pi)))
+def robot_label(x: np.ndarray) -> Key:
+    """The robot's angles of state ``x`` in bins of `LABEL_RAD`: two configurations of the robot
+    at the same arm angles (other branches, or whole turns apart) never share one."""
+    return tuple(int(v) for v in np.floor(x[:6] / LABEL_RAD))
 
 
 class LatticeSearch:
@@ -131,8 +137,10 @@ class LatticeSearch:
         step_rad: float,
         weight: float,
     ) -> None:
-        if not step_rad > 0.0 or not weight >= 1.0:
-            raise ValueError(f"need step_rad > 0 and weight >= 1, got {step_rad}, {weight}")
+        if not 0.0 < step_rad < math.inf:
+            raise ArgumentError("step_rad", f"must be positive and finite, got {step_rad}")
+        if not 1.0 <= weight < math.inf:
+            raise ArgumentError("weight", f"must be at least 1 and finite, got {weight}")
         self._steer = steer
         self._offset = offset
         self._join = join
@@ -169,6 +177,8 @@ class LatticeSearch:
         parent: tuple[Key, int],
         edge: list[np.ndarray],
     ) -> None:
+        if key in side.closed:
+            return  # expanded: its children's edges start from its state
         if key not in side.states:
             side.at_point.setdefault(key[:4], []).append(key)
         side.states[key] = state
@@ -193,7 +203,7 @@ class LatticeSearch:
                 if edge is None:
                     continue
                 x = edge[-1] if edge else root
-                key = point + turns(x)
+                key = point + robot_label(x)
                 if side.cost.get(key, math.inf) > g:
                     self._push(side, key, x, g, (ROOT, r), edge)
 
@@ -225,13 +235,13 @@ class LatticeSearch:
             for move in MOVES:
                 point: Key = tuple(a + b for a, b in zip(key[:4], move, strict=True))
                 q = self._q(point)
-                # skip a point this side reached as cheaply with the robot's turns unchanged
+                # skip a point this side reached as cheaply with the robot as it is here
                 if not self._inside(q) or side.cost.get(point + key[4:], math.inf) <= g:
                     continue
                 edge = self._reach(side.states[key], q)
                 if edge is None:
                     continue
-                nkey = point + turns(edge[-1])
+                nkey = point + robot_label(edge[-1])
                 if side.cost.get(nkey, math.inf) <= g:
                     continue
                 self._push(side, nkey, edge[-1], g, (key, -1), edge)
@@ -263,7 +273,10 @@ class LatticeSearch:
             offset = None if edge is None else self._offset(edge[-1] if edge else x, root)
             if offset is None:
                 continue
-            found = self._found(sides, me, key, side.chain(key) + edge, [], offset, None, r)
+            own = side.chain(key) + edge  # ends at the other root, shifted by ``offset``
+            # keep the other side's root itself, so that the path starts (ends) exactly there
+            part_a, part_b = (own[:-1], [root]) if len(own) > 1 else (own, [])
+            found = self._found(sides, me, key, part_a, part_b, offset, None, r)
             if found is not None:
                 return found
         return None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -10,7 +11,7 @@ import pytest
 
 from eval import bench_plan
 from planners import CRRTConnectOptions, plan, sample_goal
-from planners.lattice import LatticeSearch
+from planners.lattice import ROOT, LatticeSearch, _Side
 from toolkit import JOINT_NAMES, ArgumentError, export_urdf
 
 STEP = 0.05  # toy waypoint step [rad]
@@ -104,6 +105,65 @@ def wrapped_offset(a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
     return 2.0 * math.pi * turns if np.abs(d - 2.0 * math.pi * turns).max() <= 1e-9 else None
 
 
+def test_random_queries_start_and_end_exactly_and_move_in_steps():
+    """Whichever side meets the other (at a lattice point or at a root), the path starts at the
+    start itself and ends at a goal itself, in steered steps, clear of the wall."""
+    rng = np.random.default_rng(3)
+    solved = 0
+    for _ in range(12):
+        toy = Toy(hole=True)
+        start = state(*rng.uniform([-0.2, -0.9, -0.3, -0.3], [0.3, 0.9, 0.3, 0.3]))
+        goal = state(*rng.uniform([0.7, -0.9, -0.3, -0.3], [1.4, 0.9, 0.3, 0.3]))
+        found = toy.search(step=float(rng.choice([0.1, 0.2]))).solve(start, [goal], lambda: False)
+        if found.goal_index < 0:
+            continue
+        solved += 1
+        np.testing.assert_array_equal(found.path[0], start)
+        np.testing.assert_array_equal(found.path[-1], goal)
+        assert np.abs(np.diff(found.path, axis=0)).max() <= STEP + 1e-12
+        assert not any(wall_blocks(x[6:], True) for x in found.path)
+    assert solved >= 10
+
+
+def test_a_side_that_reaches_the_other_root_keeps_that_root_exactly():
+    """The goal side reaching the start by a chart edge (whose last waypoint is the start only up
+    to rounding: 0.7 + (0.1 - 0.7) != 0.1) gives a path that begins with the start itself."""
+    toy = Toy(hole=False)
+    toy.offset = wrapped_offset  # exact whole turns, not the rounding in the difference
+    search = toy.search()
+    start, goal = state(0.1, 0.1, 0.0, 0.0), state(0.1, 0.9, 0.0, 0.0)
+    near = state(0.1, 0.7, 0.0, 0.0)  # a goal-side state two lattice steps from the start
+    goal[0] = near[0] = 2.0 * math.pi  # the goal side holds the robot a whole turn around
+    search._origin = start[6:].copy()
+    search.step_rad = 0.3
+    sides = (_Side([start], goal[6:]), _Side([goal], start[6:]))
+    search._push(sides[1], (0, 2, 0, 0), near, 0.2, (ROOT, 0), toy.steer(goal, near, 1))
+    found = search._to_other_roots(sides, 1, (0, 2, 0, 0))
+    assert found is not None and found.goal_index == 0
+    np.testing.assert_array_equal(found.path[0], start)
+    np.testing.assert_array_equal(found.path[-1], state(0.1, 0.9, 0.0, 0.0))  # a turn back
+    assert np.abs(np.diff(found.path, axis=0)).max() <= STEP + 1e-12
+
+
+def test_an_expanded_state_is_never_replaced():
+    """A cheaper arrival at a state already expanded (its children's edges start from it) leaves
+    it as it was, even with another robot configuration; an open one takes the cheaper one."""
+    search = Toy(hole=True).search()
+    x = state(0.2, 0.0, 0.0, 0.0)
+    other = x.copy()
+    other[0] = 0.1  # the same label, another configuration
+    for expanded in (True, False):
+        side = _Side([x], x[6:])
+        search._push(side, (1, 0, 0, 0), x, 1.0, (ROOT, 0), [x])
+        if expanded:
+            side.closed.add((1, 0, 0, 0))
+        search._push(side, (1, 0, 0, 0), other, 0.5, (ROOT, 0), [other])
+        kept = x if expanded else other
+        np.testing.assert_array_equal(side.states[(1, 0, 0, 0)], kept)
+        assert side.cost[(1, 0, 0, 0)] == (1.0 if expanded else 0.5)
+        assert side.at_point[(1, 0, 0, 0)] == [(1, 0, 0, 0)]
+
+
 def test_no_hole_exhausts_the_lattice_and_returns_nothing():
     toy = Toy(hole=False)
     start, goal = state(0.0, -0.5, 0.0, 0.0), state(1.0, -0.5, 0.1, 0.0)
@@ -137,15 +197,15 @@ def test_the_search_stops_when_time_is_out():
 
 def test_lattice_options_are_validated():
     for bad in (
-        {"lattice_after_s": -1.0},
-        {"lattice_after_s": math.nan},
+        {"lattice_after_iterations": -1},
+        {"lattice_after_iterations": 1.5},
         {"lattice_step_rad": 0.0},
         {"lattice_step_rad": math.inf},
         {"lattice_weight": 0.5},
     ):
         with pytest.raises(ArgumentError, match=next(iter(bad))):
             CRRTConnectOptions(**bad)
-    CRRTConnectOptions(lattice_after_s=math.inf)  # never
+    CRRTConnectOptions(lattice_after_iterations=None)  # never
 
 
 @pytest.mark.parametrize("scene", ["supine", "seated"])
@@ -156,7 +216,7 @@ def test_plans_through_the_lattice_stage_are_certified(scene, request, tmp_path,
     system = request.getfixturevalue(scene)
     urdf = export_urdf(system.scene, tmp_path / "system.urdf")
     start = system.rest_state()
-    opts = CRRTConnectOptions(lattice_after_s=0.0, try_direct=False)
+    opts = CRRTConnectOptions(lattice_after_iterations=0, try_direct=False)
     for k in range(2):
         goal = sample_goal(system, np.random.default_rng(7 + k))
         r = plan(system, start, goal, seed=k, options=opts, time_limit_s=20.0)
@@ -171,9 +231,22 @@ def test_plans_through_the_lattice_stage_are_certified(scene, request, tmp_path,
         assert all(system.validity.is_valid(x).valid for x in r.path)
 
 
+def test_the_trees_grow_again_when_the_lattice_runs_out(supine):
+    """A lattice too coarse for the query runs out of states; the random trees then solve it."""
+    start = supine.rest_state()
+    goal = sample_goal(supine, np.random.default_rng(9))
+    opts = CRRTConnectOptions(lattice_after_iterations=0, try_direct=False, lattice_step_rad=2.0)
+    r = plan(supine, start, goal, seed=2, options=opts, time_limit_s=10.0)
+    assert r.success, r.reason
+    assert r.stats["lattice_exhausted"] == 1.0 and r.stats["iterations"] >= 1
+    never = dataclasses.replace(opts, lattice_after_iterations=None)
+    r = plan(supine, start, goal, seed=2, options=never, time_limit_s=10.0)
+    assert r.success and "lattice_states" not in r.stats
+
+
 def test_bench_plan_runs_with_and_without_the_lattice(tmp_path, capsys):
     out = tmp_path / "bench.json"
-    args = ["--scene", "supine", "--trials", "2", "--lattice", "both"]
+    args = ["--scene", "supine", "--trials", "2", "--lattice", "both", "--seed-offset", "5"]
     assert bench_plan.main([*args, "--projection-samples", "3", "--json", str(out)]) == 0
     rows = json.loads(out.read_text())["plans"]
     assert [r["variant"] for r in rows] == [

@@ -7,12 +7,15 @@ shifted by multiples of 2 pi to the angle nearest a seed, so that paths never ju
 Near some singular poses the library finds a solution that does not reproduce the pose, drops it
 and says so on the process's standard output (C++ ``std::cout``), where it would land inside
 ``m4c plan --json``. Its calls therefore run with file descriptor 1 pointed at the null device
-(`quiet_stdout`, about 1 us a call).
+(`quiet_stdout`, about 3 us a call).
 """
 
 from __future__ import annotations
 
+import ctypes
+import functools
 import os
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -30,24 +33,34 @@ UR5_D5_M = 0.09465  # DH offset of the second wrist joint [m]
 _UR_BASE_TO_PIN_BASE = np.diag([-1.0, -1.0, 1.0, 1.0])  # rotation by pi about z
 
 
-_DEVNULL_FD: list[int] = []  # opened on first use, kept for the process
+@functools.cache
+def _devnull_fd() -> int:
+    """A descriptor of the null device, opened once per process."""
+    return os.open(os.devnull, os.O_WRONLY)
+
+
+_LIBC = ctypes.CDLL(None)
+_STDOUT_LOCK = threading.Lock()  # descriptor 1 is the process's: one redirection at a time
 
 
 @contextmanager
 def quiet_stdout() -> Iterator[None]:
     """Send what native code writes to file descriptor 1 to the null device meanwhile.
 
-    Python's own ``sys.stdout`` buffer is not touched; nothing in the block may print.
+    C's own stdout buffer is flushed before (so that nothing written earlier is lost) and after
+    (so that nothing written meanwhile comes out later). Python's ``sys.stdout`` is not touched;
+    nothing in the block may print, and another thread's native output meanwhile is dropped.
     """
-    if not _DEVNULL_FD:
-        _DEVNULL_FD.append(os.open(os.devnull, os.O_WRONLY))
-    saved = os.dup(1)
-    try:
-        os.dup2(_DEVNULL_FD[0], 1)
-        yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
+    with _STDOUT_LOCK:
+        _LIBC.fflush(None)
+        saved = os.dup(1)
+        try:
+            os.dup2(_devnull_fd(), 1)
+            yield
+        finally:
+            _LIBC.fflush(None)
+            os.dup2(saved, 1)
+            os.close(saved)
 
 
 def branch_flags(q_R: np.ndarray) -> np.ndarray:
