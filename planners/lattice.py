@@ -9,13 +9,13 @@ robot moves continuously; an edge is kept only when it reaches its end.
 Two searches grow at once, from the start and from the goals (the goals join the lattice through
 the corners of the lattice cell they lie in), each ordered by ``g + weight * h`` with ``h`` the L1
 distance in ``q_H`` to the other side's first root. A search state is a lattice point together
-with the robot's angles to within `LABEL_RAD` (`robot_label`): going around a wrist singularity
-brings the robot back a whole turn further, and within the robot's joint limits only some of
-those windings reach the goal, so a point reached again with the robot otherwise is searched
-again. The sides meet at a lattice point both reached with the same robot configuration up to
-whole turns (`offset` not None) when the shifted half stays within the limits, or when one side
-reaches a root of the other directly. A state already expanded is never replaced, so every
-chain of edges stays continuous.
+with the robot's posture (`robot_label`: the whole turns of each joint and the branch flags):
+going around a wrist singularity brings the robot back a whole turn further, and within the
+robot's joint limits only some of those windings reach the goal, so a point reached again with
+the robot otherwise is searched again. The sides meet at a lattice point both reached with the
+same robot configuration up to whole turns (`offset` not None) when the shifted half stays
+within the limits, or when one side reaches a root of the other directly. A state already
+expanded is never replaced, so every chain of edges stays continuous.
 
 Random trees miss passages a few lattice steps wide, where a search that fills the region near its
 roots walks through them. The weight trades completeness at the lattice's resolution for speed, and
@@ -34,12 +34,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from toolkit import ArgumentError
+from toolkit.robot_ik import branch_flags
 
 # A search state: a lattice point (steps from the start's arm angles on each of the 4 axes) and
 # `robot_label`: the same arm angles held with the robot's wrist a whole turn around (or on
 # another branch) is another state.
 Key = tuple[int, ...]
-LABEL_RAD = 0.25  # robot angles closer than this share a label [rad]
 Steer = Callable[[np.ndarray, np.ndarray, float], list[np.ndarray]]
 Offset = Callable[[np.ndarray, np.ndarray], "np.ndarray | None"]
 ROOT: Key = (1 << 30, 0, 0, 0)  # parent key of a root (no lattice point is this far out)
@@ -105,9 +105,13 @@ MOVES: tuple[Key, ...] = tuple(
 
 
 def robot_label(x: np.ndarray) -> Key:
-    """The robot's angles of state ``x`` in bins of `LABEL_RAD`: two configurations of the robot
-    at the same arm angles (other branches, or whole turns apart) never share one."""
-    return tuple(int(v) for v in np.floor(x[:6] / LABEL_RAD))
+    """The robot's posture in state ``x``: the whole turns of each joint out of [-pi, pi) and the
+    branch flags (`toolkit.robot_ik.branch_flags`). Two configurations of the robot at the same
+    arm angles never share one (the flags fix the branch, the turns the angles on it), and it
+    changes between lattice neighbours only where a joint crosses pi or a singularity is
+    passed, so a neighbour's state is predicted from the current one's."""
+    turns = np.floor((x[:6] + math.pi) / (2.0 * math.pi))
+    return tuple(int(v) for v in turns) + tuple(int(v) for v in branch_flags(x[:6]))
 
 
 class LatticeSearch:
