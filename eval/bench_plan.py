@@ -175,6 +175,7 @@ def run_variant(
         "max_contact_pos_error_m": float(max(pos)) if pos else float("nan"),
         "max_contact_rot_error_rad": float(max(rot)) if rot else float("nan"),
         "unsolved_queries": unsolved,
+        "times_s": times,  # per trial, in order
     }
 
 

@@ -254,4 +254,23 @@ def test_bench_plan_runs_with_and_without_the_lattice(tmp_path, capsys):
         "crrtc/chart/analytic/no-lattice",
     ]
     assert all(r["success"] == 2 and r["unsolved_queries"] == [] for r in rows)
+    for r in rows:  # the per-trial times are the ones summarised
+        assert len(r["times_s"]) == 2
+        assert r["median_time_s"] == pytest.approx(float(np.median(r["times_s"])))
     assert "no-lattice" in capsys.readouterr().out
+
+
+def test_bench_lattice_reports_each_spacing_and_refuses_bad_input(tmp_path, capsys):
+    from eval import bench_lattice
+
+    out = tmp_path / "lattice.json"
+    argv = ["--scene", "supine", "--trials", "0,1", "--steps-deg", "30", "--json", str(out)]
+    assert bench_lattice.main(argv) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert [(r["step_deg"], r["trial"]) for r in rows] == [(30.0, 0), (30.0, 1)]
+    assert all(r["success"] and r["states"] > 0 for r in rows)  # easy queries
+    for bad in (["--trials", "0", "--steps-deg", "0"], ["--trials", "0", "--scene", "nowhere"]):
+        with pytest.raises(SystemExit) as exc:
+            bench_lattice.main(bad)
+        assert exc.value.code == 2
+    assert "Traceback" not in capsys.readouterr().err
