@@ -265,8 +265,8 @@ class LatticeSearch:
     def _to_other_roots(
         self, sides: tuple[_Side, _Side], me: int, key: Key
     ) -> LatticeResult | None:
-        """Try the chart edge from lattice point ``key`` to each root of the other side within two
-        lattice steps."""
+        """Try the chart edge from state ``key`` to each root of the other side within two lattice
+        steps."""
         side, other = sides[me], sides[1 - me]
         x = side.states[key]
         for r, root in enumerate(other.roots):
@@ -296,10 +296,11 @@ class LatticeSearch:
         other_key: Key | None,
         other_root: int = 0,
     ) -> LatticeResult | None:
-        """The result of side ``me`` (waypoints ``part_a``, root to the meeting point, which it
-        reached at lattice point ``own_key``) meeting the other side (``part_b``: its waypoints
-        after the meeting point; ``other_key`` its lattice point there, or None at its root
-        ``other_root``); None when the shift leaves the limits."""
+        """The result of side ``me`` (its waypoints ``part_a`` from its root, the last one reached
+        at state ``own_key``) meeting the other side (``part_b``: the other's waypoints on to its
+        root; ``other_key`` its state at the meeting, or None when the meeting is at its root
+        ``other_root``), ``offset`` being ``me``'s state minus the other's there; None when the
+        shift leaves the limits."""
         path = self._join(part_a, part_b, offset, me == 0)
         if path is None:
             return None
