@@ -22,7 +22,7 @@ from learn.dataset import Dataset
 from learn.fast_distances import FastDistances
 from learn.features import CAPSULE_PAIRS, FAST_PAIRS, capsule_features_of, fast_features_of
 from learn.metrics import evaluate, recall_threshold, roc_curve, sweep_f1_threshold
-from learn.model import CheckerNet, NetConfig
+from learn.model import INFERENCE_BATCH, CheckerNet, NetConfig
 from toolkit import CoupledSystem
 from toolkit.geometry.torch_distances import TorchDistances
 from toolkit.geometry.torch_kinematics import TorchKinematics
@@ -117,7 +117,7 @@ def scene_features(
     return kin, dist
 
 
-def network_inputs(net: CheckerNet, x: np.ndarray, batch: int = 8192) -> torch.Tensor:
+def network_inputs(net: CheckerNet, x: np.ndarray, batch: int = INFERENCE_BATCH) -> torch.Tensor:
     """The network inputs of states ``x`` (N, 10), computed once (they do not change in
     training: features are a fixed function of the state), as the checker computes them
     (`CheckerNet.inference_inputs`)."""

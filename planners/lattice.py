@@ -270,10 +270,10 @@ class LatticeSearch:
         side, other = sides[me], sides[1 - me]
         x = side.states[key]
         for r, root in enumerate(other.roots):
-            if np.abs(root[6:] - x[6:]).max() > 2.0 * self.step_rad:
+            gap = float(np.abs(root[6:] - x[6:]).max())
+            if gap > 2.0 * self.step_rad:
                 continue
-            at_root = np.abs(root[6:] - x[6:]).max() <= 1e-12
-            edge = [] if at_root else self._reach(x, root[6:])
+            edge = [] if gap <= 1e-12 else self._reach(x, root[6:])
             offset = None if edge is None else self._offset(edge[-1] if edge else x, root)
             if offset is None:
                 continue
