@@ -192,6 +192,17 @@ def _plan_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scene", default="supine", help="supine, seated, or a scene TOML path")
     p.add_argument("--seed", type=int, default=0, help="the planner's random seed")
     p.add_argument("--start", help="start state: 10 comma-separated angles [rad] (default: rest)")
+    p.add_argument(
+        "--project-start",
+        action="store_true",
+        help="project a start off the contact manifold (default: refuse it; the JSON's "
+        "stats.start_change_rad records the change)",
+    )
+    p.add_argument(
+        "--project-goal",
+        action="store_true",
+        help="project a --goal-mode state goal off the contact manifold (default: refuse it)",
+    )
     p.add_argument("--goal", help="goal state: 10 comma-separated angles [rad] (default: sampled)")
     p.add_argument("--goal-seed", type=int, help="seed of the goal sampler (default: --seed)")
     p.add_argument(
@@ -528,6 +539,8 @@ def run_plan(args: argparse.Namespace) -> int:
         goal_mode=args.goal_mode,
         options=options,
         checker=checker,
+        project_start=args.project_start,
+        project_goal=args.project_goal,
     )
     if args.timed and result.success:
         import dataclasses

@@ -2,6 +2,16 @@
 
     python -m eval.execute_50 --out results/execute_50
     m4c eval execute_50 --trials 50 --disturbances none tremor --out results/execute_50
+    python -m eval.execute_50 --battery clinical --trials 50 --out results/clinical
+
+With ``--battery NAME`` (`toolkit.battery`: ``urdf/batteries/NAME.toml``) it runs every
+condition of the battery on every scene with Constraint-RRTConnect instead, and writes per
+condition: task success (and "person resisting" endings), tasks with a force held above the
+quasi-static limit or a transient above the transient limit, peak transient and quasi-static
+force, range-of-motion overshoot, slow-downs / holds / yields / repairs / replans / re-grasp
+estimates, the slip simulated and estimated, the time to goal against the same task undisturbed
+(the battery's ``none`` condition), the recovery latency against the initial planning time, and
+the real-time factor.
 
 Trial ``i`` of every (scene, planner, disturbance) executes the query of seed ``SEED + i`` (as
 ``m4c execute --scene S --seed SEED+i --planner P --disturbance D``). The paper executed under
@@ -34,9 +44,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--mppi-time-limit", type=float, help="MPPI's planning time limit [s] (default 30)"
     )
+    p.add_argument(
+        "--battery", help="run a battery of conditions (urdf/batteries: clinical) instead"
+    )
+    p.add_argument(
+        "--conditions", nargs="+", help="with --battery: only these conditions (by name)"
+    )
 
 
 def run(ctx: Context) -> Outcome:
+    if ctx.args.battery:
+        return run_battery(ctx)
     from eval import paper
     from eval.comparison import (
         Column,
@@ -116,3 +134,38 @@ main = main_of("execute_50")
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+def run_battery(ctx: Context) -> Outcome:
+    """Every condition of ``--battery`` on every scene, Constraint-RRTConnect."""
+    from eval.battery_table import battery_rows, battery_table
+    from eval.trials import Trial, preload, run_trial
+    from toolkit.battery import load_battery
+
+    a = ctx.args
+    battery = load_battery(a.battery)
+    names = [c.name for c in battery.conditions]
+    chosen = a.conditions or names
+    for c in chosen:
+        battery.condition(c)  # a SceneError names an unknown one
+    if "none" in names and "none" not in chosen:
+        chosen = ["none", *chosen]  # the undisturbed reference of the time to goal
+    trials = [
+        Trial(
+            i,
+            scene,
+            a.seed + i,
+            "crrtc",
+            execute=True,
+            battery=a.battery,
+            condition=c,
+            time_limit_s=a.time_limit,
+        )
+        for scene in a.scenes
+        for c in chosen
+        for i in range(a.trials)
+    ]
+    preload(execute=True)
+    records = ctx.map(run_trial, trials, desc=f"battery {battery.name}")
+    rows = battery_rows(records)
+    return Outcome(records, rows, battery_table(rows, battery.name))

@@ -72,6 +72,8 @@ class Trial:
         threshold: The checker's operating point (``f1``, ``recall`` or a probability).
         time_limit_s: Planning time limit [s] (None: the planner's default).
         goal: The goal state (10,) [rad], or None to draw it from ``seed``.
+        battery, condition: A battery (`toolkit.battery`) and one of its conditions to execute
+            under (its disturbance and magnitudes, its person), or None.
     """
 
     index: int
@@ -84,12 +86,25 @@ class Trial:
     threshold: str = "f1"
     time_limit_s: float | None = None
     goal: tuple[float, ...] | None = None
+    battery: str | None = None
+    condition: str | None = None
 
 
 @cache
-def system_of(scene: str) -> CoupledSystem:
-    """The scene's system, built once per process."""
-    return CoupledSystem(scene)
+def system_of(
+    scene: str, battery: str | None = None, condition: str | None = None
+) -> CoupledSystem:
+    """The scene's system (under a battery's condition), built once per process."""
+    if battery is None or condition is None:
+        return CoupledSystem(scene)
+    from toolkit import load_scene
+    from toolkit.battery import load_battery
+
+    return CoupledSystem(load_battery(battery).condition(condition).apply(load_scene(scene)))
+
+
+def _system(trial: Trial) -> CoupledSystem:
+    return system_of(trial.scene, trial.battery, trial.condition)
 
 
 @cache
@@ -108,7 +123,7 @@ def goal_of(trial: Trial) -> np.ndarray:
 
     if trial.goal is not None:
         return np.asarray(trial.goal, dtype=float)
-    return sample_goal(system_of(trial.scene), np.random.default_rng(trial.seed))
+    return sample_goal(_system(trial), np.random.default_rng(trial.seed))
 
 
 def grasp_positions_m(system: CoupledSystem, states: np.ndarray) -> np.ndarray:
@@ -172,7 +187,14 @@ def _plan_record(
     }
 
 
-_BULKY = ("executed_states", "executed_times_s", "joint_names", "trajectory")
+_BULKY = (
+    "executed_states",
+    "executed_times_s",
+    "executed_model_residuals",
+    "executed_weld_gaps",
+    "joint_names",
+    "trajectory",
+)
 
 
 def _execute_record(
@@ -181,14 +203,19 @@ def _execute_record(
     from planners import planner_spec
     from planners.execution import execute
 
-    system = system_of(trial.scene)
+    system = _system(trial)
+    disturbance = trial.disturbance
+    if trial.battery is not None and trial.condition is not None:
+        from toolkit.battery import load_battery
+
+        disturbance = load_battery(trial.battery).condition(trial.condition).disturbance
     r = execute(
         system,
         system.rest_state(),
         goal,
         planner=spec.planner,
         seed=trial.seed,
-        disturbance=trial.disturbance,
+        disturbance=disturbance,
         time_limit_s=trial.time_limit_s,
         options=planner_spec(spec.planner).options(spec.checker_mode),
         checker=checker,
@@ -215,7 +242,7 @@ def run_trial(trial: Trial) -> dict[str, Any]:
         if trial.checker is not None
         else None
     )
-    system = system_of(trial.scene)
+    system = _system(trial)
     goal = goal_of(trial)
     ends = grasp_positions_m(system, np.stack([system.rest_state(), goal]))
     head = {
@@ -226,6 +253,7 @@ def run_trial(trial: Trial) -> dict[str, Any]:
         "registry_planner": spec.planner,
         "executed": trial.execute,
         "disturbance": trial.disturbance if trial.execute else None,
+        "condition": trial.condition,
         "threshold": trial.threshold if checker is not None else None,
         "goal": [float(v) for v in goal],
         "ee_displacement_m": float(np.linalg.norm(ends[1] - ends[0])),

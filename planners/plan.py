@@ -9,7 +9,14 @@ import numpy as np
 from planners.checker_mode import StateChecker
 from planners.registry import PlannerOptions, SearchQuery, planner_spec
 from planners.result import PlanResult, SearchResult, certify_path, densify_path
-from toolkit import ArgumentError, CoupledSystem, ProjectionError, StateError, UnknownNameError
+from toolkit import (
+    ArgumentError,
+    CoupledSystem,
+    OffManifoldError,
+    ProjectionError,
+    StateError,
+    UnknownNameError,
+)
 from toolkit.robot_ik import branch_flags
 from toolkit.validity import MemoizedValidity
 
@@ -34,15 +41,41 @@ SINGULAR = (
 )
 
 
-def prepare_state(system: CoupledSystem, x: object, name: str, projector_name: str) -> np.ndarray:
-    """Check a start or goal at the boundary; project it if it is off the manifold.
+def prepare_state(
+    system: CoupledSystem, x: object, name: str, projector_name: str, project: bool = True
+) -> np.ndarray:
+    """Check a start or goal at the boundary; project it if it is off the manifold and
+    ``project`` allows it.
 
     Raises:
         StateError: wrong shape, NaN, outside the limits, or invalid after projection.
+        OffManifoldError: off the manifold by more than the contact tolerance, and not
+            ``project``: with its residual and how far the nearest valid state is.
         ProjectionError: off the manifold and the projector cannot bring it back.
     """
     arr = system.model.check_state(x, name)
     v = system.validity.is_valid(arr)
+    if v.reason == "contact_residual" and not project:
+        err = system.constraint.error(arr)
+        r = system.projector("analytic").project(arr)
+        change = float(np.abs(r.x - arr).max()) if r.success else float("nan")
+        nearest = (
+            f"the nearest valid state the analytic projector finds is {change:.3f} rad away "
+            f"(largest joint change)"
+            if r.success
+            else "the analytic projector finds no state on the manifold near it"
+        )
+        flag = f"project_{name}=True (--project-{name})"
+        raise OffManifoldError(
+            f"off the contact manifold: grasp residual {err.pos_m * 1e3:.2f} mm, "
+            f"{err.rot_rad:.4f} rad (tolerance {system.scene.tolerances.contact_pos_m * 1e3:g} mm, "
+            f"{system.scene.tolerances.contact_rot_rad:g} rad); {nearest}. A robot would jump "
+            f"there: give a state on the manifold, or ask for projection with {flag}",
+            name,
+            err.pos_m,
+            err.rot_rad,
+            change,
+        )
     if v.reason == "contact_residual":
         r = system.projector(projector_name).project(arr)
         if not r.success:
@@ -148,8 +181,17 @@ def plan(
     goal_mode: str = "arm",
     options: PlannerOptions | None = None,
     checker: StateChecker | None = None,
+    project_start: bool = False,
+    project_goal: bool = False,
 ) -> PlanResult:
     """Plan from ``start`` to ``goal`` and certify every waypoint of the returned path.
+
+    The start is the start: one off the contact manifold by more than the contact tolerance is
+    refused (`toolkit.OffManifoldError`, with its residual and the nearest valid state's
+    distance) unless ``project_start``; then the path starts at its projection and
+    ``stats["start_change_rad"]`` records the largest joint change. The same holds for a goal in
+    ``state`` mode (``project_goal``); in ``arm`` mode only the goal's arm angles count, and its
+    robot joints are solved.
 
     What each planner accepts is in `planners.registry`; an argument that does not apply to the
     chosen planner raises, it is never ignored.
@@ -171,11 +213,14 @@ def plan(
             `OMPLOptions` (``checker_mode`` among the first and the last).
         checker: A learned validity model for the options' checker mode
             (``learn.LearnedChecker``); only for planners that can use one.
+        project_start, project_goal: Project an off-manifold start / state-mode goal instead
+            of refusing it.
 
     Raises:
         UnknownNameError: unknown planner, space, projector, goal mode or checker mode.
         ArgumentError: an argument that does not apply to the planner, or a bad time limit.
         StateError, ProjectionError: an invalid start or goal.
+        OffManifoldError: a start (or state-mode goal) off the manifold, not to be projected.
     """
     spec = planner_spec(planner)
     space, opts = spec.resolve(space, projector, options, checker)
@@ -184,8 +229,10 @@ def plan(
     time_limit_s = spec.default_time_limit_s if time_limit_s is None else time_limit_s
     if not time_limit_s > 0:
         raise ArgumentError("time_limit_s", f"must be positive, got {time_limit_s}")
-    x0 = prepare_state(system, start, "start", projector)
-    x1 = prepare_state(system, goal, "goal", projector)
+    x0 = prepare_state(system, start, "start", projector, project_start)
+    x1 = prepare_state(system, goal, "goal", projector, project_goal or goal_mode == "arm")
+    given = system.model.check_state(start, "start")
+    start_change = float(np.abs(x0 - given).max())
     rng = np.random.default_rng(seed)
     t0 = time.perf_counter()
     goals = goal_alternatives(system, x0, x1, goal_mode)
@@ -194,7 +241,9 @@ def plan(
         given = np.asarray(goal, dtype=float)
         reason = unreachable_goal_reason(system, x0, x1, given, goal_mode)
         search = SearchResult(False, np.empty((0, 10)), reason, (), 0, 0, 0)
-        return finish(system, search, t0, planner, space, projector, seed)
+        return finish(
+            system, search, t0, planner, space, projector, seed, start_change=start_change
+        )
     query = SearchQuery(
         system,
         x0,
@@ -208,7 +257,9 @@ def plan(
         time_limit_s,
         allow_wrap=goal_mode == "arm",
     )
-    return finish(system, spec.search(query), t0, planner, space, projector, seed, memo)
+    return finish(
+        system, spec.search(query), t0, planner, space, projector, seed, memo, start_change
+    )
 
 
 def finish(
@@ -220,12 +271,16 @@ def finish(
     projector: str,
     seed: int,
     validity: MemoizedValidity | None = None,
+    start_change: float = 0.0,
 ) -> PlanResult:
-    """Densify and certify a search's path into a `PlanResult`; uncertified is never success."""
+    """Densify and certify a search's path into a `PlanResult`; uncertified is never success.
+    ``start_change`` [rad]: how far the start was projected (``stats["start_change_rad"]``)."""
     step = system.scene.tolerances.max_step_rad
     path = search.path
     reason = search.reason
     stats: dict[str, object] = {"iterations": search.iterations, **search.stats}
+    if start_change > 0.0:
+        stats["start_change_rad"] = start_change
     ok = search.success
     worst_p = worst_r = float("nan")
     if ok:

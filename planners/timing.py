@@ -12,15 +12,17 @@ from __future__ import annotations
 
 import itertools
 import logging
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from toolkit import ArgumentError, CoupledSystem
+from toolkit import ArgumentError, CoupledSystem, TimingError
 from toolkit.execution_spec import require
 
 LIMIT_MARGIN = 0.95  # toppra's limits, as a fraction of the scene's (it enforces them on its grid)
+SLOWDOWN_PASSES = 12  # uniform slow-downs tried before the limits count as not met
 GRID_POINTS = 200  # toppra's grid along the path (its cost grows linearly with it)
 
 
@@ -148,7 +150,8 @@ def time_parameterize(system: CoupledSystem, path: np.ndarray) -> Trajectory:
     # toppra holds the limits on its grid; between grid points the spline's curvature can push a
     # sample slightly past them. Slow the whole trajectory uniformly until every sample is within.
     k = 1.0
-    for _ in range(4):
+    ratio = math.inf
+    for _ in range(SLOWDOWN_PASSES):
         duration = float(traj.duration) * k
         times = np.append(np.arange(0.0, duration, period), duration)
         u = times / k
@@ -161,6 +164,11 @@ def time_parameterize(system: CoupledSystem, path: np.ndarray) -> Trajectory:
         if ratio <= 1.0:
             break
         k *= ratio * 1.001
+    if ratio > 1.0:
+        raise TimingError(
+            f"the trajectory still exceeds its limits by {100 * (ratio - 1):.1f} % after "
+            f"{SLOWDOWN_PASSES} uniform slow-downs"
+        )
     positions = np.asarray(traj(u))
     positions[0], positions[-1] = way[0], way[-1]
     return Trajectory(times, positions, velocities, accelerations, duration)

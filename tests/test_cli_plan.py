@@ -57,7 +57,9 @@ def test_the_search_stops_within_one_projection_of_its_time_limit(supine, steer,
 
 
 def test_a_goal_in_another_robot_posture_is_explained_without_jargon(capsys):
-    argv = ["plan", "--goal-mode", "state", "--goal", OFF_MANIFOLD_GOAL]
+    code, out, err = _run(capsys, ["plan", "--goal-mode", "state", "--goal", OFF_MANIFOLD_GOAL])
+    assert code == EXIT_USAGE and "--project-goal" not in out and "project_goal" in err
+    argv = ["plan", "--goal-mode", "state", "--goal", OFF_MANIFOLD_GOAL, "--project-goal"]
     code, out, _ = _run(capsys, argv)
     assert code == EXIT_UNSOLVED
     assert "inverse-kinematics" not in out and "branch" not in out and "[]" not in out
@@ -86,9 +88,8 @@ def test_plan_view_writes_the_animation_only_for_a_path(capsys, tmp_path):
     assert code == 0 and json.loads(out)["outputs"]["view"] == str(html)
     assert html.read_text().lstrip().lower().startswith("<!doctype html")
     html.unlink()
-    code, out, _ = _run(
-        capsys, ["plan", "--goal-mode", "state", "--goal", OFF_MANIFOLD_GOAL, "--view", str(html)]
-    )
+    argv = ["plan", "--goal-mode", "state", "--goal", OFF_MANIFOLD_GOAL, "--project-goal"]
+    code, out, _ = _run(capsys, [*argv, "--view", str(html)])
     assert code == EXIT_UNSOLVED and "no animation written" in out and not html.exists()
 
 

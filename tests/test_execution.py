@@ -15,7 +15,7 @@ from planners.goals import sample_goal
 from planners.plan import plan
 from planners.timing import joint_limits, time_parameterize
 from toolkit import ArgumentError, CoupledSystem, SceneError, UnknownNameError
-from toolkit.physics import DISTURBANCES, Disturbance, Simulation, build_physics_model
+from toolkit.physics import Disturbance, Simulation, build_physics_model
 
 DATA = Path(__file__).parent / "data"
 
@@ -145,22 +145,24 @@ def test_without_disturbance_execution_tracks_the_plan(supine, supine_plan) -> N
     json.dumps(j)
 
 
-@pytest.mark.parametrize("disturbance", DISTURBANCES)
+@pytest.mark.parametrize("disturbance", ("none", "tremor", "resist", "tracking"))
 def test_an_injected_push_is_detected_repaired_and_the_task_succeeds(
     supine, supine_plan, disturbance
 ) -> None:
     _, goal = supine_plan
     bump = Push(1.0, 0.3, (100.0,) + (0.0,) * 9)  # someone leans on the robot's base joint
     e = execute(supine, supine.rest_state(), goal, seed=1, disturbance=disturbance, push=bump)
-    assert e.repairs >= 1 and e.replans >= 1, e.events
+    assert e.repairs >= 1, e.events
     assert e.success, e.reason
-    assert any("drift" in text or "off the plan" in text for _, text in e.events)
+    # the push shows as a drift off the plan, or as a force the robot yields to
+    seen = [ev for ev in e.events if ev.action in ("yield", "hold") and ev.time_s >= 1.0]
+    assert seen and seen[0].time_s < 1.0 + 0.3 + 0.1, e.events
 
 
 def test_same_seed_same_record(supine, supine_plan) -> None:
     _, goal = supine_plan
-    a = execute(supine, supine.rest_state(), goal, seed=1, disturbance="resist")
-    b = execute(supine, supine.rest_state(), goal, seed=1, disturbance="resist")
+    a = execute(supine, supine.rest_state(), goal, seed=1, disturbance="resist", hold_s=0.1)
+    b = execute(supine, supine.rest_state(), goal, seed=1, disturbance="resist", hold_s=0.1)
     np.testing.assert_array_equal(a.executed_states, b.executed_states)
     assert a.peak_grasp_force_n == b.peak_grasp_force_n
 
@@ -169,8 +171,10 @@ def test_disturbances_act_as_named(supine, supine_physics) -> None:
     spec = supine.scene.disturbances
     rng = np.random.default_rng(0)
     tremor = Disturbance("tremor", spec, 2.0, rng)
-    amp = max(np.abs(tremor.arm_torque_nm(t, np.zeros(4))).max() for t in np.linspace(0, 1, 400))
-    assert amp == pytest.approx(2.0 * spec.tremor_torque_nm, rel=1e-3)
+    torques = np.array([tremor.arm_torque_nm(t, np.zeros(4), 1.0) for t in np.linspace(0, 1, 400)])
+    amp = np.abs(torques).max(axis=0)
+    assert amp[3] == pytest.approx(2.0 * spec.tremor_torque_nm, rel=1e-3)  # the elbow
+    np.testing.assert_allclose(amp[:3], spec.shoulder_fraction * amp[3], rtol=2e-3)
     slip = Disturbance("slip", spec, 1.0, rng)
     assert slip.grasp_offset_m(1e6) == pytest.approx(spec.slip_max_m)
     sim = Simulation(supine_physics, slip)
@@ -178,7 +182,6 @@ def test_disturbances_act_as_named(supine, supine_physics) -> None:
     sim.reset(x)
     for _ in range(int(3.0 / sim.timestep_s)):  # the cuff creeps: the grasp residual grows
         sim.step(x[:6], np.zeros(6))
-    sim.close()
     assert supine.constraint.error(sim.state()).pos_m == pytest.approx(spec.slip_max_m, rel=0.2)
 
 

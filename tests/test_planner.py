@@ -151,15 +151,16 @@ def test_out_of_limit_and_unprojectable_states(supine):
         plan(supine, start, out)
 
 
-def test_off_manifold_start_is_projected(supine):
+def test_off_manifold_start_is_projected_when_asked(supine):
     start = supine.rest_state()
     nudged = start.copy()
     nudged[:6] += 0.01  # off the manifold by about a centimetre
     assert supine.validity.is_valid(nudged).reason == "contact_residual"
     goal = sample_goal(supine, np.random.default_rng(2005))
-    r = plan(supine, nudged, goal, seed=0)
+    r = plan(supine, nudged, goal, seed=0, project_start=True)
     assert r.success
     assert supine.constraint.error(r.path[0]).pos_m < 1e-9
+    assert r.stats["start_change_rad"] == pytest.approx(np.abs(r.path[0] - nudged).max())
 
 
 def test_unprojectable_start_raises_projection_error(supine):
@@ -171,7 +172,7 @@ def test_unprojectable_start_raises_projection_error(supine):
     system = CoupledSystem(far)
     x = np.concatenate([np.zeros(6), far.human.rest_rad])
     with pytest.raises(ProjectionError, match="unreachable"):
-        plan(system, x, x)
+        plan(system, x, x, project_start=True)
 
 
 def test_unknown_names(supine):

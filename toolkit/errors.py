@@ -48,6 +48,55 @@ class StateError(ToolkitError):
         super().__init__(f"{name}: {message}")
 
 
+class OffManifoldError(StateError):
+    """A start or goal off the contact manifold by more than the contact tolerance, given where
+    the caller did not ask for it to be projected (``project_start`` / ``project_goal``).
+
+    Attributes:
+        contact_pos_m, contact_rot_rad: Its contact residual [m], [rad].
+        nearest_change_rad: Largest joint change to the nearest valid state the analytic
+            projector finds [rad] (NaN if it finds none).
+    """
+
+    def __init__(
+        self,
+        message: str,
+        name: str,
+        contact_pos_m: float,
+        contact_rot_rad: float,
+        nearest_change_rad: float,
+    ) -> None:
+        self.contact_pos_m = contact_pos_m
+        self.contact_rot_rad = contact_rot_rad
+        self.nearest_change_rad = nearest_change_rad
+        super().__init__(message, name)
+
+
+class TimingError(ToolkitError):
+    """A timed trajectory that cannot be made to keep its limits or stay valid between its
+    waypoints.
+
+    Attributes:
+        time_s: Where along the trajectory it failed [s] (NaN if nowhere in particular).
+    """
+
+    def __init__(self, message: str, time_s: float = float("nan")) -> None:
+        self.time_s = time_s
+        super().__init__(message)
+
+
+class PhysicsError(ToolkitError):
+    """The physics simulation failed (it became numerically unstable).
+
+    Attributes:
+        time_s: Simulated time where it failed [s].
+    """
+
+    def __init__(self, message: str, time_s: float) -> None:
+        self.time_s = time_s
+        super().__init__(message)
+
+
 class ProjectionError(ToolkitError):
     """A state could not be projected onto the contact manifold.
 

@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from toolkit.errors import SceneError
+from toolkit.errors import SceneError, UnknownNameError
 
 if TYPE_CHECKING:
     from toolkit.scene import Scene, _Table
@@ -21,7 +21,15 @@ if TYPE_CHECKING:
 SECTIONS: tuple[str, ...] = ("timing", "physics", "disturbances", "execution")
 # The named disturbances (`toolkit.physics.Disturbance`), here so that naming one (the CLI's
 # choices) does not import MuJoCo.
-DISTURBANCES: tuple[str, ...] = ("none", "tremor", "resist", "slip", "tracking")
+DISTURBANCES: tuple[str, ...] = (
+    "none",
+    "tremor",
+    "spasticity",
+    "resist",
+    "spasm",
+    "slip",
+    "tracking",
+)
 DEFAULT_DISTURBANCE = "tremor"
 
 
@@ -66,7 +74,9 @@ class PhysicsSpec:
             residual [m/rad] (MuJoCo's ``torquescale``): how much more the cuff resists twist.
         robot_kp_nm_rad: Robot joint PD stiffness (6) [N m/rad] (gravity compensated).
         robot_kd_nms_rad: Robot joint PD damping (6) [N m s/rad].
-        max_grasp_force_n: Limit on the interaction force at the grasp [N].
+        max_grasp_force_n: Quasi-static limit on the interaction force at the grasp [N].
+        transient_grasp_force_n: Limit for transient peaks at the grasp [N] (ISO/TS 15066:
+            twice the quasi-static one).
     """
 
     timestep_s: float
@@ -86,33 +96,75 @@ class PhysicsSpec:
     robot_kp_nm_rad: tuple[float, ...]
     robot_kd_nms_rad: tuple[float, ...]
     max_grasp_force_n: float
+    transient_grasp_force_n: float
 
 
 @dataclass(frozen=True)
 class DisturbanceSpec:
-    """Magnitudes of the named disturbances (`toolkit.physics.DISTURBANCES`).
+    """Magnitudes of the disturbance components (`toolkit.physics.Disturbance`).
+
+    Torques are the elbow's; each of the shoulder's three rotation axes gets
+    ``shoulder_fraction`` of them (tremor and resistance are smaller at the shoulder).
 
     Attributes:
-        tremor_torque_nm: Amplitude of the periodic torque at each arm joint [N m].
+        shoulder_fraction: Shoulder torque as a fraction of the elbow's.
+        tremor_torque_nm: Amplitude of the tremor torque at the elbow [N m].
         tremor_frequency_hz: Its frequency [Hz].
-        resist_torque_nm: Peak torque of a push-back pulse, against the joint's motion [N m].
-        resist_pulse_s: Length of one pulse [s].
-        resist_interval_s: Mean time between pulses [s].
-        slip_rate_m_s: Speed at which the grasp creeps along the forearm [m/s].
+        spasticity_damping_nms_rad: Velocity-dependent resistance of the elbow [N m s/rad].
+        spasticity_reflex_stiffness_nm_rad: Stretch-reflex stiffness past the threshold [N m/rad].
+        spasticity_threshold_rad: Elbow flexion below which a slow stretch meets the reflex [rad].
+        spasticity_threshold_slope_s: Rise of that threshold per rad/s of stretch speed [s].
+        resist_torque_nm: Peak of a voluntary hold against being moved, elbow [N m].
+        resist_stiffness_nm_rad: Stiffness of that hold toward the pose where it began
+            [N m/rad].
+        resist_damping_nms_rad: Its damping [N m s/rad].
+        resist_ramp_s: Range (2) of the time the push takes to build up, drawn per push [s].
+        resist_hold_s: How long a push stays at its peak [s].
+        resist_interval_s: Mean time between pushes [s].
+        spasm_torque_nm: Peak of a flexor spasm at the elbow [N m].
+        spasm_duration_s: Length of a spasm [s].
+        spasm_interval_s: Mean time between spasms [s].
+        slip_rate_m_s: Speed at which the cuff creeps along the forearm [m/s].
         slip_max_m: How far it creeps at most [m].
         tracking_lag_s: Time constant of the robot's actuator lag [s].
         tracking_noise_rad: Standard deviation of the noise on the robot's joint targets [rad].
     """
 
+    shoulder_fraction: float
     tremor_torque_nm: float
     tremor_frequency_hz: float
+    spasticity_damping_nms_rad: float
+    spasticity_reflex_stiffness_nm_rad: float
+    spasticity_threshold_rad: float
+    spasticity_threshold_slope_s: float
     resist_torque_nm: float
-    resist_pulse_s: float
+    resist_stiffness_nm_rad: float
+    resist_damping_nms_rad: float
+    resist_ramp_s: tuple[float, float]
+    resist_hold_s: float
     resist_interval_s: float
+    spasm_torque_nm: float
+    spasm_duration_s: float
+    spasm_interval_s: float
     slip_rate_m_s: float
     slip_max_m: float
     tracking_lag_s: float
     tracking_noise_rad: float
+
+
+def disturbance_components(name: str) -> tuple[str, ...]:
+    """The components of a disturbance name (``tremor+spasticity``), checked.
+
+    Raises:
+        UnknownNameError: a component that is not one of `DISTURBANCES`.
+    """
+    parts = tuple(p.strip() for p in str(name).split("+"))
+    for p in parts:
+        if p not in DISTURBANCES:
+            raise UnknownNameError("disturbance", p, DISTURBANCES)
+    if len(parts) > 1 and "none" in parts:
+        raise UnknownNameError("disturbance", name, DISTURBANCES)
+    return tuple(p for p in parts if p != "none")
 
 
 @dataclass(frozen=True)
@@ -134,7 +186,23 @@ class ExecutionSpec:
             enters it by a few milliradians).
         planning_collision_margin_m: Collision margin the execution's plans keep, wider than the
             scene's test so that tracking errors do not touch [m].
-        replan_hold_s: Simulated time the robot holds still while it replans [s].
+        planning_rom_margin_rad: Plans keep the arm this far inside its range of motion, so that
+            a tremor at a boundary does not cross it [rad].
+        rom_guard_rad: The monitor holds when an arm joint comes this near its limit while
+            pushed outward, beyond where the plan has it [rad].
+        clearance_guard_m: The monitor holds and repairs when the smallest clearance falls
+            below this [m].
+        force_slow_fraction: Above this fraction of ``physics.max_grasp_force_n`` the
+            trajectory is slowed (time scaling).
+        force_yield_fraction: Above this fraction the robot yields (admittance).
+        force_resume_fraction: Below this fraction, for ``yield_dwell_s``, it resumes.
+        yield_dwell_s: How long the force must stay low before the robot resumes [s].
+        yield_admittance_m_s_n: Speed of the grasp point per newton of force above the yield
+            threshold, while yielding [m/s/N].
+        max_yield_s: Yielding longer than this in one episode ends the task as "person
+            resisting" [s].
+        regrasp_step_m: A gap along the forearm this much beyond the estimated slip moves the
+            estimate (a re-grasp estimate) [m].
         max_replans: Replanning budget of one task.
         task_time_limit_s: Simulated time after which the task has failed [s].
     """
@@ -147,7 +215,16 @@ class ExecutionSpec:
     goal_tolerance_rad: float
     rom_tolerance_rad: float
     planning_collision_margin_m: float
-    replan_hold_s: float
+    planning_rom_margin_rad: float
+    rom_guard_rad: float
+    clearance_guard_m: float
+    force_slow_fraction: float
+    force_yield_fraction: float
+    force_resume_fraction: float
+    yield_dwell_s: float
+    yield_admittance_m_s_n: float
+    max_yield_s: float
+    regrasp_step_m: float
     max_replans: int
     task_time_limit_s: float
 
@@ -195,22 +272,43 @@ def read_physics(t: _Table) -> PhysicsSpec:
         robot_kp_nm_rad=t.vector("robot_kp_nm_rad", 6, 0.0, 1e6),
         robot_kd_nms_rad=t.vector("robot_kd_nms_rad", 6, 0.0, 1e5),
         max_grasp_force_n=t.number("max_grasp_force_n", 1.0, 1e4),
+        transient_grasp_force_n=t.number("transient_grasp_force_n", 1.0, 1e4),
     )
     t.done()
     return spec
 
 
 def read_disturbances(t: _Table) -> DisturbanceSpec:
-    t.expect(*DisturbanceSpec.__dataclass_fields__)
-    spec = DisturbanceSpec(
-        **{
-            k: t.number(k, 0.0, 1e3)
+    t.expect(
+        *(
+            k.replace("_threshold_rad", "_threshold_deg")
             for k in DisturbanceSpec.__dataclass_fields__
-            if k not in ("tremor_frequency_hz", "resist_pulse_s", "resist_interval_s")
-        },
+        )
+    )
+    ramp = t.vector("resist_ramp_s", 2, 1e-3, 10.0)
+    if ramp[0] > ramp[1]:
+        raise t.error("resist_ramp_s", f"expected [shortest, longest], got {list(ramp)}")
+    spec = DisturbanceSpec(
+        shoulder_fraction=t.number("shoulder_fraction", 0.0, 1.0),
+        tremor_torque_nm=t.number("tremor_torque_nm", 0.0, 100.0),
         tremor_frequency_hz=t.number("tremor_frequency_hz", 0.01, 100.0),
-        resist_pulse_s=t.number("resist_pulse_s", 1e-3, 10.0),
+        spasticity_damping_nms_rad=t.number("spasticity_damping_nms_rad", 0.0, 100.0),
+        spasticity_reflex_stiffness_nm_rad=t.number("spasticity_reflex_stiffness_nm_rad", 0.0, 1e3),
+        spasticity_threshold_rad=math.radians(t.number("spasticity_threshold_deg", -180, 180)),
+        spasticity_threshold_slope_s=t.number("spasticity_threshold_slope_s", 0.0, 10.0),
+        resist_torque_nm=t.number("resist_torque_nm", 0.0, 200.0),
+        resist_stiffness_nm_rad=t.number("resist_stiffness_nm_rad", 0.0, 1e4),
+        resist_damping_nms_rad=t.number("resist_damping_nms_rad", 0.0, 1e3),
+        resist_ramp_s=(ramp[0], ramp[1]),
+        resist_hold_s=t.number("resist_hold_s", 0.0, 60.0),
         resist_interval_s=t.number("resist_interval_s", 1e-2, 100.0),
+        spasm_torque_nm=t.number("spasm_torque_nm", 0.0, 200.0),
+        spasm_duration_s=t.number("spasm_duration_s", 1e-3, 10.0),
+        spasm_interval_s=t.number("spasm_interval_s", 1e-2, 1000.0),
+        slip_rate_m_s=t.number("slip_rate_m_s", 0.0, 1.0),
+        slip_max_m=t.number("slip_max_m", 0.0, 0.05),
+        tracking_lag_s=t.number("tracking_lag_s", 0.0, 1.0),
+        tracking_noise_rad=t.number("tracking_noise_rad", 0.0, 0.1),
     )
     t.done()
     return spec
@@ -230,7 +328,16 @@ def read_execution(t: _Table) -> ExecutionSpec:
         goal_tolerance_rad=t.number("goal_tolerance_rad", 1e-4, math.pi),
         rom_tolerance_rad=t.number("rom_tolerance_rad", 0.0, 0.1),
         planning_collision_margin_m=t.number("planning_collision_margin_m", 0.0, 0.1),
-        replan_hold_s=t.number("replan_hold_s", 0.0, 60.0),
+        planning_rom_margin_rad=t.number("planning_rom_margin_rad", 0.0, 0.5),
+        rom_guard_rad=t.number("rom_guard_rad", 0.0, 0.5),
+        clearance_guard_m=t.number("clearance_guard_m", 0.0, 0.1),
+        force_slow_fraction=t.number("force_slow_fraction", 0.05, 1.0),
+        force_yield_fraction=t.number("force_yield_fraction", 0.05, 1.0),
+        force_resume_fraction=t.number("force_resume_fraction", 0.01, 1.0),
+        yield_dwell_s=t.number("yield_dwell_s", 0.0, 10.0),
+        yield_admittance_m_s_n=t.number("yield_admittance_m_s_n", 1e-6, 1.0),
+        max_yield_s=t.number("max_yield_s", 0.1, 3600.0),
+        regrasp_step_m=t.number("regrasp_step_m", 1e-5, 1.0),
         max_replans=int(replans),
         task_time_limit_s=t.number("task_time_limit_s", 0.1, 3600.0),
     )

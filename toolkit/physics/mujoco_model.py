@@ -14,8 +14,9 @@ reads the STL collision meshes). Added from the scene's ``[physics]`` table:
 - the robot on joint PD control (a position and a velocity actuator per joint), gravity
   compensated as the UR5's own controller does.
 
-Contacts are off: the executor checks collisions itself (coal, the planner's own test) at every
-monitor tick, and any collision ends the task as a failure.
+Contacts act only between the person's arm and the body and furniture (the bed carries an arm a
+spasm presses into it); the robot has none: the executor checks every collision itself (coal, the
+planner's own test) at every monitor tick.
 """
 
 from __future__ import annotations
@@ -93,7 +94,6 @@ def build_physics_model(scene: Scene, tree: KinematicTree) -> PhysicsModel:
     spec = mujoco.MjSpec.from_string(_urdf_for_mujoco(scene))
     spec.option.timestep = p.timestep_s
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
 
     h = scene.human
     m_up, m_fore, m_hand = (f * p.body_mass_kg for f in p.segment_mass_fractions)
@@ -115,6 +115,11 @@ def build_physics_model(scene: Scene, tree: KinematicTree) -> PhysicsModel:
     for b in spec.bodies:
         if b.name and not b.name.startswith("human_") and not b.name.startswith("obstacle_"):
             b.gravcomp = 1.0  # the robot's controller compensates its own weight
+    for g in spec.geoms:  # contacts between the arm (1) and the body and furniture (2) only
+        body = g.parent.name if g.parent is not None else ""
+        arm, obstacle = body.startswith("human_"), body.startswith("obstacle_")
+        g.contype = 1 if arm else 2 if obstacle else 0
+        g.conaffinity = 2 if arm else 1 if obstacle else 0
 
     flexion, abduction, rotation, elbow = JOINT_NAMES[6:]
     for name in (flexion, abduction):  # their bodies become fixed to the torso

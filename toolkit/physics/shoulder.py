@@ -18,6 +18,10 @@ from toolkit.geometry.tree import KinematicTree
 SHOULDER_COLUMNS = (6, 7, 8)
 REGULARIZATION = 0.01  # [rad of orientation per rad of angle] see `ShoulderAngles.angles`
 _ITERATIONS = 30
+REFINEMENT = (3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5)  # the regularisation's continuation
+IN_RANGE_RAD = 2e-3  # angles in range that reproduce the orientation this well are the reading
+EXACT_RAD = 2e-5  # the continuation stops once the orientation is reproduced this well [rad]
+_REFINE_ITERATIONS = 4
 
 
 class ShoulderAngles:
@@ -34,6 +38,7 @@ class ShoulderAngles:
         # placement carries)
         self._fixed = [np.eye(3)] + [np.asarray(tree.placements[j][:3, :3]) for j in joints[1:]]
         self._axes = [np.asarray(tree.axes[j]) for j in joints]
+        self.range_error_rad = 0.0  # of the last bounded `angles` call [rad]
 
     def rotation(self, angles_rad: np.ndarray) -> np.ndarray:
         """The upper arm's orientation in the torso frame (3, 3)."""
@@ -48,31 +53,82 @@ class ShoulderAngles:
         mujoco.mju_mat2Quat(quat, self.rotation(angles_rad).reshape(-1))
         return quat
 
-    def angles(self, quat: np.ndarray, reference_rad: np.ndarray) -> np.ndarray:
+    def angles(
+        self,
+        quat: np.ndarray,
+        reference_rad: np.ndarray,
+        lower_rad: np.ndarray | None = None,
+        upper_rad: np.ndarray | None = None,
+    ) -> np.ndarray:
         """The three angles (3,) [rad] of the orientation ``quat``, nearest ``reference_rad``.
+
+        With bounds (the range of motion), angles inside them are preferred: near the
+        singularity a tiny rotation can move the unbounded reading far out of range along the
+        singular direction while angles inside the range reproduce the orientation to
+        `IN_RANGE_RAD`; those are returned then. Otherwise (the arm is really outside its range)
+        the unbounded reading is. Either way ``range_error_rad`` is then the rotation from the
+        orientation to the nearest one inside the bounds [rad]: how far past its range of motion
+        the shoulder is, free of the angles' singularity (0 inside).
 
         Near the singularity an orientation a milliradian away can need flexion and rotation a
         tenth of a radian apart; so the angles minimise the orientation error plus
         `REGULARIZATION` squared times their squared distance from the reference (Tikhonov):
-        along the singular direction they stay with the reference, elsewhere they are exact to
-        well below a milliradian.
+        along the singular direction they stay with the reference. A continuation then
+        shrinks the regularisation (`REFINEMENT`) until the orientation is
+        reproduced within `EXACT_RAD` (the record's states then put the grasp where the
+        simulation has it, to hundredths of a millimetre), no further: along the singular
+        direction the angles still stay with the reference.
         """
         target = np.empty(9)
         mujoco.mju_quat2Mat(target, np.asarray(quat, dtype=float))
         target = target.reshape(3, 3)
         ref = np.array(reference_rad, dtype=float)
+        self.range_error_rad = 0.0
+        if lower_rad is not None and upper_rad is not None:
+            lo, hi = np.asarray(lower_rad, float), np.asarray(upper_rad, float)
+            q = self._solve(target, np.clip(ref, lo, hi), lo, hi)
+            self.range_error_rad = float(np.linalg.norm(self._error(q, target)[0]))
+            if self.range_error_rad <= IN_RANGE_RAD:
+                return q
+        return self._solve(target, ref, None, None)
+
+    def _solve(self, target, ref, lo, hi) -> np.ndarray:
+        """Regularised Gauss-Newton toward ``target`` from ``ref``, in the box if given (an
+        active set: joints at a bound with their step pointing out stay there, the others
+        move)."""
         q = ref.copy()
-        lam2 = REGULARIZATION**2
-        for _ in range(_ITERATIONS):
-            R = self.rotation(q)
-            err = pin.log3(R.T @ target)
-            J = np.empty((3, 3))  # body-frame Jacobian of the orientation
-            for k in range(3):
-                dq = np.zeros(3)
-                dq[k] = 1e-7
-                J[:, k] = pin.log3(R.T @ self.rotation(q + dq)) / 1e-7
-            step = np.linalg.solve(J.T @ J + lam2 * np.eye(3), J.T @ err - lam2 * (q - ref))
-            q = q + step
-            if np.abs(step).max() < 1e-10:
-                break
+        stages = [(REGULARIZATION, _ITERATIONS)] + [(lam, _REFINE_ITERATIONS) for lam in REFINEMENT]
+        for k, (lam, iterations) in enumerate(stages):
+            if k and float(np.linalg.norm(self._error(q, target)[0])) < EXACT_RAD:
+                break  # the continuation: ever nearer exact, still anchored to the reference
+            lam2 = lam**2
+            for _ in range(iterations):
+                err, J = self._error(q, target)
+                grad = J.T @ err - lam2 * (q - ref)
+                H = J.T @ J + lam2 * np.eye(3)
+                free = np.ones(3, dtype=bool)
+                if lo is not None:
+                    for _ in range(3):
+                        step = np.zeros(3)
+                        step[free] = np.linalg.solve(H[np.ix_(free, free)], grad[free])
+                        out = free & (((q <= lo) & (step < 0)) | ((q >= hi) & (step > 0)))
+                        if not out.any() or free.sum() == out.sum():
+                            break
+                        free &= ~out
+                else:
+                    step = np.linalg.solve(H, grad)
+                q = q + step if lo is None else np.clip(q + step, lo, hi)
+                if np.abs(step).max() < 1e-12:
+                    break
         return q
+
+    def _error(self, q: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Orientation error of angles ``q`` to ``target`` (3,) and its Jacobian (3, 3)."""
+        R = self.rotation(q)
+        err = pin.log3(R.T @ target)
+        J = np.empty((3, 3))  # body-frame Jacobian of the orientation
+        for k in range(3):
+            dq = np.zeros(3)
+            dq[k] = 1e-7
+            J[:, k] = pin.log3(R.T @ self.rotation(q + dq)) / 1e-7
+        return err, J

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import copy
+import math
+
 import mujoco
 import numpy as np
 import pinocchio as pin
 
+from toolkit.errors import PhysicsError
 from toolkit.physics.disturbance import Disturbance
 from toolkit.physics.mujoco_model import PhysicsModel
 
@@ -15,8 +19,13 @@ INTEGRAL_TIME_S = 0.2  # the robot's PI controller: integral gain = kp / this
 class Simulation:
     """One simulated task: the robot tracks joint targets, the arm follows through the weld.
 
+    The simulation runs on its own copy of the compiled model (a slipping cuff moves the weld's
+    relative pose in it), so two simulations of one `PhysicsModel` never interfere and the shared
+    model is never changed.
+
     Attributes:
         physics: The compiled model (`toolkit.physics.build_physics_model`).
+        model: This simulation's own copy of ``physics.model``.
         data: Its `mujoco.MjData`.
         disturbance: Applied at every step.
         push: A generalised force applied over a time window, or None (a drift injected on
@@ -25,15 +34,18 @@ class Simulation:
 
     def __init__(self, physics: PhysicsModel, disturbance: Disturbance) -> None:
         self.physics = physics
-        self.data = mujoco.MjData(physics.model)
+        self.model = copy.deepcopy(physics.model)
+        self.data = mujoco.MjData(self.model)
         self.disturbance = disturbance
-        self._relpose = physics.model.eq_data[physics.weld].copy()
+        self._relpose = self.model.eq_data[physics.weld].copy()
         self._arm_dofs = physics.arm_dofs
         self._robot_dofs = physics.robot_dofs
         self._robot_qpos = physics.robot_qpos
         self._reference = np.zeros(3)
-        self._ki = physics.model.actuator_gainprm[physics.position_actuators, 0] / INTEGRAL_TIME_S
+        self._ki = self.model.actuator_gainprm[physics.position_actuators, 0] / INTEGRAL_TIME_S
         self._error_integral = np.zeros(6)
+        self.shoulder_range_error_rad = 0.0  # of the last bounded `state` read [rad]
+        self._bad = 0  # MuJoCo's count of unstable accelerations at the last reset
         self.push: tuple[float, float, np.ndarray] | None = None  # (from [s], to [s], (10,) [N m])
 
     @property
@@ -43,16 +55,17 @@ class Simulation:
 
     @property
     def timestep_s(self) -> float:
-        return float(self.physics.model.opt.timestep)
+        return float(self.model.opt.timestep)
 
     def reset(self, x: np.ndarray) -> None:
         """Put the system at state ``x`` (10,) [rad], at rest, at time 0."""
         pm = self.physics
-        mujoco.mj_resetData(pm.model, self.data)
+        mujoco.mj_resetData(self.model, self.data)
+        self._bad = int(self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
         self._error_integral = np.zeros(6)
         self.set_state(x)
         self.data.ctrl[pm.position_actuators] = x[:6]
-        mujoco.mj_forward(pm.model, self.data)
+        mujoco.mj_forward(self.model, self.data)
 
     def set_state(self, x: np.ndarray) -> None:
         """Set the joint angles (10,) [rad], leaving speeds and time."""
@@ -62,14 +75,23 @@ class Simulation:
         q[pm.elbow_qpos] = x[9]
         self._reference = np.array(x[6:9], dtype=float)
 
-    def state(self, reference: np.ndarray | None = None) -> np.ndarray:
+    def state(
+        self,
+        reference: np.ndarray | None = None,
+        lower: np.ndarray | None = None,
+        upper: np.ndarray | None = None,
+    ) -> np.ndarray:
         """The simulated joint angles in `JOINT_NAMES` order (10,) [rad]; the shoulder's three
         angles are those of the ball joint's orientation nearest ``reference`` (10,) (default:
-        the last state read)."""
+        the last state read), inside ``lower``..``upper`` (10,) where angles there reproduce it
+        (`toolkit.physics.shoulder.ShoulderAngles.angles`)."""
         pm, q = self.physics, self.data.qpos
         ref = self._reference if reference is None else np.asarray(reference)[6:9]
-        shoulder = pm.shoulder.angles(q[pm.shoulder_qpos : pm.shoulder_qpos + 4], ref)
+        lo = None if lower is None else np.asarray(lower)[6:9]
+        hi = None if upper is None else np.asarray(upper)[6:9]
+        shoulder = pm.shoulder.angles(q[pm.shoulder_qpos : pm.shoulder_qpos + 4], ref, lo, hi)
         self._reference = shoulder
+        self.shoulder_range_error_rad = pm.shoulder.range_error_rad if lo is not None else 0.0
         return np.concatenate([q[pm.robot_qpos], shoulder, [q[pm.elbow_qpos]]])
 
     def velocity(self) -> np.ndarray:
@@ -81,18 +103,31 @@ class Simulation:
     def step(self, q_robot_rad: np.ndarray, qd_robot_rad_s: np.ndarray) -> None:
         """One step with the robot's PD targets (6,) [rad] and (6,) [rad/s]."""
         d, pm, dist = self.data, self.physics, self.disturbance
-        d.ctrl[pm.position_actuators] = dist.robot_target(q_robot_rad, self.timestep_s)
+        target = dist.robot_target(q_robot_rad, self.timestep_s)
+        d.ctrl[pm.position_actuators] = target
         d.ctrl[pm.velocity_actuators] = qd_robot_rad_s
-        d.qfrc_applied[self._arm_dofs] = dist.arm_torque_nm(d.time, d.qvel[self._arm_dofs])
+        R = np.empty(9)
+        mujoco.mju_quat2Mat(R, d.qpos[pm.shoulder_qpos : pm.shoulder_qpos + 4])
+        d.qfrc_applied[self._arm_dofs] = dist.arm_torque_nm(
+            d.time, d.qvel[self._arm_dofs], float(d.qpos[pm.elbow_qpos]), R.reshape(3, 3)
+        )
         # Integral action: the arm's weight on the gripper would otherwise leave a steady error.
-        self._error_integral += (q_robot_rad - d.qpos[self._robot_qpos]) * self.timestep_s
+        # (of the target the actuators see: a lagging one must not wind the integral up)
+        self._error_integral += (target - d.qpos[self._robot_qpos]) * self.timestep_s
         d.qfrc_applied[self._robot_dofs] = self._ki * self._error_integral
         if self.push is not None and self.push[0] <= d.time < self.push[1]:
             d.qfrc_applied[np.concatenate([pm.robot_dofs, pm.arm_dofs])] += self.push[2]
         offset = dist.grasp_offset_m(d.time)
         if offset:
-            pm.model.eq_data[pm.weld, 3] = self._relpose[3] + offset
-        mujoco.mj_step(pm.model, d)
+            self.model.eq_data[pm.weld, 3] = self._relpose[3] + offset
+        mujoco.mj_step(self.model, d)
+        if d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > self._bad:
+            raise PhysicsError(f"the simulation became unstable at t = {d.time:.3f} s", d.time)
+
+    @property
+    def slip_m(self) -> float:
+        """How far the cuff has slipped along the forearm so far [m] (the simulation's truth)."""
+        return float(self.model.eq_data[self.physics.weld, 3] - self._relpose[3])
 
     def grasp_residual(self) -> tuple[float, float]:
         """The simulated grasp gap: position [m] and orientation [rad] of ``grasp_human`` in
@@ -102,15 +137,39 @@ class Simulation:
         R = d.xmat[r].reshape(3, 3).T @ d.xmat[h].reshape(3, 3)
         return pos, float(np.linalg.norm(pin.log3(R)))
 
+    def grasp_offset_in_robot_frame_m(self) -> np.ndarray:
+        """Where ``grasp_human`` is in the ``grasp_robot`` frame (3,) [m]: what a cuff sensor
+        measures (x runs along the forearm toward the wrist)."""
+        d, (r, h) = self.data, self.physics.grasp_bodies
+        return d.xmat[r].reshape(3, 3).T @ (d.xpos[h] - d.xpos[r])
+
+    def robot_external_torque_nm(self) -> np.ndarray:
+        """The torque the grasp exerts on the robot's joints (6,) [N m], as joint torque
+        sensing (or a wrist force/torque sensor through the Jacobian) measures it."""
+        return self.data.qfrc_constraint[self._robot_dofs].copy()
+
+    def robot_jacobian(self) -> np.ndarray:
+        """The grasp point's linear (3) and angular (3) velocity per robot joint speed (6, 6),
+        world frame."""
+        jp = np.zeros((3, self.model.nv))
+        jr = np.zeros((3, self.model.nv))
+        body = self.physics.grasp_bodies[0]
+        mujoco.mj_jacBody(self.model, self.data, jp, jr, body)
+        return np.vstack([jp[:, self._robot_dofs], jr[:, self._robot_dofs]])
+
+    def robot_position(self) -> np.ndarray:
+        """The robot's measured joint angles (6,) [rad]."""
+        return self.data.qpos[self._robot_qpos].copy()
+
     def grasp_force_n(self) -> float:
         """Magnitude of the weld's constraint force at the grasp [N] (after the last step)."""
         d = self.data
+        n = d.nefc
         rows = np.flatnonzero(
-            (d.efc_type[: d.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY)
-            & (d.efc_id[: d.nefc] == self.physics.weld)
+            (d.efc_type[:n] == mujoco.mjtConstraint.mjCNSTR_EQUALITY)
+            & (d.efc_id[:n] == self.physics.weld)
         )
-        return float(np.linalg.norm(d.efc_force[rows[:3]])) if rows.size else 0.0
-
-    def close(self) -> None:
-        """Restore the weld's relative pose in the shared model (slip moves it)."""
-        self.physics.model.eq_data[self.physics.weld] = self._relpose
+        if not rows.size:
+            return 0.0
+        f = d.efc_force[rows[:3]]
+        return math.sqrt(float(f @ f))

@@ -1,0 +1,761 @@
+"""Execute a plan in the physics model with a monitor that acts, until the arm is at its goal.
+
+`execute` plans (any registered planner), times the path and checks it between waypoints
+(`planners.execution.timed_path`), and runs it in MuJoCo (`toolkit.physics`) under a named
+disturbance. Two loops watch it:
+
+- **Force limiting, at every physics step** (as a wrist force/torque loop runs): above the
+  scene's ``force_slow_fraction`` of ``physics.max_grasp_force_n`` the trajectory's time runs
+  slower (time scaling, down to a stop at ``force_yield_fraction``); above that the robot
+  **yields**: an admittance in which its reference moves with the force the arm exerts on it, at
+  ``yield_admittance_m_s_n`` per newton above ``force_resume_fraction`` of the limit. Once the
+  force has stayed below that for ``yield_dwell_s`` it **resumes** (a repair from where it was
+  pushed to); yielding longer than ``max_yield_s`` ends the task as "person resisting".
+- **The monitor, at ``execution.monitor_rate_hz``**: it reads the simulated state and checks it
+  with our own test (range of motion, limits, collisions, the smallest clearance, the grasp gap)
+  and acts: an arm joint pushed to within ``rom_guard_rad`` of its limit beyond where the plan
+  has it, a clearance below ``clearance_guard_m``, a robot joint ``drift_joint_rad`` off the plan
+  or a grasp gap past ``drift_contact_*``: it **holds** and **repairs**. A gap along the forearm
+  is a slipped cuff: a **re-grasp estimate** (`planners.execution.slip`) moves the planning
+  models' grasp before the repair. A trajectory that ends away from the goal is **replanned**.
+
+A repair starts from the physical state (`planners.execution.repair`): the robot is solved for
+the arm's measured angles, an arm outside the range the plans keep is brought back along a
+certified path, and the robot reconnects to the plan's remaining waypoints (a repair) or plans
+anew from there (a **replan**). Meanwhile the robot holds still for as long as this really takes
+(its measured wall time; ``hold_s`` fixes it instead, for records that are the same on any
+machine). The replanning budget (``execution.max_replans`` new plans) and the task time limit end
+it (**abort**).
+
+Every action is an `Event` with its simulated time.
+
+Plans keep the scene's ``execution.planning_collision_margin_m`` from collisions and
+``planning_rom_margin_rad`` inside the range of motion (`ExecutionContext.planning`); where a
+start or goal lies inside those margins they fall back to the scene's own limits.
+
+The shoulder has a gimbal singularity at 90 degrees of abduction, so drift is judged on the
+robot's joints and the grasp, not on the arm's coordinates.
+
+Task success: the grasp point within ``goal_tolerance_m`` of the goal's and the grasp frame's
+orientation within ``goal_tolerance_rad`` of the goal's, every executed state valid within the
+tolerances (no arm joint more than ``rom_tolerance_rad`` past its range, no collision, grasp gap
+within the contact tolerance), no force held above ``physics.max_grasp_force_n`` for
+`QUASI_STATIC_S` or more, and no transient above ``physics.transient_grasp_force_n``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from planners.checker_mode import StateChecker
+from planners.execution.actions import (
+    ABORT,
+    HOLD,
+    NOTE,
+    REGRASP_ESTIMATE,
+    REPAIR,
+    REPLAN,
+    RESUME,
+    SLOW_DOWN,
+    SPEED_RESTORED,
+    YIELD,
+    Event,
+)
+from planners.execution.context import ExecutionContext, execution_context
+from planners.execution.repair import correct, reconnect
+from planners.execution.result import ExecutionResult
+from planners.execution.slip import estimate_slip
+from planners.execution.timed_path import concatenate, timed_correction, timed_path
+from planners.plan import plan
+from planners.registry import PlannerOptions
+from planners.result import PlanResult, certify_path
+from planners.timing import Trajectory, joint_limits
+from toolkit import (
+    JOINT_NAMES,
+    ArgumentError,
+    CoupledSystem,
+    PhysicsError,
+    ProjectionError,
+    StateError,
+    TimingError,
+)
+
+SETTLE_S = 0.3  # after a trajectory ends, before the goal is judged [s]
+CLEARANCE_PERIOD_S = 0.5  # all pairs' exact distances this often; near pairs at every tick [s]
+NEAR_M = 0.03  # a pair this close at the last full pass is measured at every tick [m]
+QUASI_STATIC_S = 0.5  # a force held this long is quasi-static; shorter peaks are transients [s]
+SCALE_RATE_PER_S = 5.0  # how fast the time scaling may change [1/s]
+ROM_PUSH_RAD = 0.005  # an arm joint this much further out than the plan is being pushed [rad]
+SLIP_RESOLUTION_M = 1e-4  # slip estimates are rounded to this (one planning model each) [m]
+SLIP_REPLAN_M = 2e-3  # the plan is repaired onto the estimated grasp once it is this far [m]
+GIMBAL_RAD = 0.2  # abduction this near 90 deg: flexion and rotation are guarded as one rotation
+YIELD_FOLLOW_S = 0.05  # while yielding the reference leaks to the measured position this fast [s]
+FORCE_FILTER_S = 0.02  # time constant of the admittance's force filter [s]
+YIELD_LEVER_M = 0.2  # grasp-point metres per radian of arm joint, for the yield's speed cap
+RETRY_HOLD_S = 0.2  # after a failed repair the robot holds this long before trying again [s]
+MAX_REPAIR_ATTEMPTS = 40  # recoveries of one task, reconnections included
+
+
+@dataclass(frozen=True)
+class Push:
+    """A drift injected on purpose (tests, demonstrations): from ``time_s`` for ``duration_s``
+    [s], the generalised force ``torque_nm`` (10,) [N m] acts at the joints (someone bumps the
+    robot, or the person jerks the arm)."""
+
+    time_s: float
+    duration_s: float
+    torque_nm: tuple[float, ...]
+
+
+class _AbortedError(Exception):
+    def __init__(self, reason: str) -> None:
+        self.reason = reason
+
+
+class _Record:
+    """What the monitor has measured so far."""
+
+    def __init__(self, system: CoupledSystem, steps_per_tick: int) -> None:
+        self.system = system
+        self.states: list[np.ndarray] = []
+        self.times: list[float] = []
+        self.model_residuals: list[tuple[float, float]] = []
+        self.gaps: list[tuple[float, float]] = []
+        self.rom = self.speed = 0.0
+        self.clearance = self.last_clearance = math.inf
+        self.outside = 0
+        self.person_contacts = 0  # ticks with the arm pressed against the surroundings
+        self.violation = ""
+        self.force_min: list[float] = []  # per tick: smallest and largest force of its steps
+        self.force_max: list[float] = []
+        self._tick_forces: list[float] = []
+        self._next_full = -math.inf
+        self._near = np.empty(0, dtype=int)
+        self.steps_per_tick = steps_per_tick
+
+    def force(self, f: float) -> None:
+        self._tick_forces.append(f)
+
+    def tick(
+        self,
+        t: float,
+        x: np.ndarray,
+        gap: tuple[float, float],
+        system: CoupledSystem,
+        shoulder_range_error_rad: float = 0.0,
+        robot_gives_way: bool = False,
+    ) -> None:
+        """Check ``x`` at ``t`` with the simulated grasp ``gap`` (m, rad) on ``system`` (the
+        planning model in use: the estimated grasp). The shoulder's range-of-motion excess is
+        ``shoulder_range_error_rad``: the rotation to the nearest in-range orientation (free of
+        the angles' singularity); the elbow's and the robot's are read off ``x``. While the robot
+        gives way or holds still (``robot_gives_way``), the person's arm pressed against the body
+        or the furniture is the person's doing: it is counted, not a violation."""
+        m, tol = system.model, system.scene.tolerances
+        spec = system.scene.execution
+        self.states.append(x)
+        self.times.append(t)
+        err = system.constraint.error(x)
+        self.model_residuals.append((err.pos_m, err.rot_rad))
+        self.gaps.append(gap)
+        if self._tick_forces:
+            self.force_min.append(min(self._tick_forces))
+            self.force_max.append(max(self._tick_forces))
+            self._tick_forces = []
+        over = np.maximum(m.x_lower - x, x - m.x_upper)
+        over[6:9] = shoulder_range_error_rad
+        self.rom = max(self.rom, float(over[6:].max()))
+        over[6:] -= spec.rom_tolerance_rad
+        if over.max() > 0:
+            self.outside += 1
+            self._violate(t, f"{JOINT_NAMES[int(np.argmax(over))]} outside its range")
+        pair = m.first_collision(x)  # exact, every tick
+        if pair is not None and robot_gives_way and _arm_against_surroundings(system, pair):
+            self.person_contacts += 1
+        elif pair is not None:
+            self._violate(t, f"collision {pair}")
+        # exact mesh distances cost ~30 ms for all pairs: all of them every `CLEARANCE_PERIOD_S`,
+        # in between the pairs that were near at the last pass
+        if t >= self._next_full:
+            d = m.distances(x)
+            self._near = np.flatnonzero(d < NEAR_M)
+            self._next_full = t + CLEARANCE_PERIOD_S
+        else:
+            d = m.distances(x, self._near) if self._near.size else np.array([math.inf])
+        self.last_clearance = float(d.min())
+        self.clearance = min(self.clearance, self.last_clearance)
+        if gap[0] > tol.contact_pos_m or gap[1] > tol.contact_rot_rad:
+            self._violate(t, f"grasp gap {gap[0]:.2e} m, {gap[1]:.2e} rad")
+
+    def _violate(self, t: float, text: str) -> None:
+        if not self.violation:
+            self.violation = f"t = {t:.2f} s: {text}"
+
+    def quasi_static_force(self, tick_s: float) -> float:
+        """The largest force held for at least `QUASI_STATIC_S` [N]."""
+        n = max(1, math.ceil(QUASI_STATIC_S / tick_s))
+        lows = np.array(self.force_min)
+        if len(lows) < n:
+            return float(lows.min()) if len(lows) else 0.0
+        return float(np.lib.stride_tricks.sliding_window_view(lows, n).min(axis=1).max())
+
+
+class _Task:
+    """One task's control state: the trajectory, the mode, the force loop, the monitor."""
+
+    def __init__(
+        self,
+        ctx: ExecutionContext,
+        sim: Any,
+        goal_x: np.ndarray,
+        make_plan: Any,
+        plans: list[PlanResult],
+        hold_s: float | None,
+    ) -> None:
+        self.base = ctx
+        self.ctx = ctx
+        self.sim = sim
+        self.goal_x = goal_x
+        self.make_plan = make_plan
+        self.plans = plans
+        self.hold_s = hold_s
+        scene = ctx.system.scene
+        self.spec = scene.execution
+        self.limit_n = scene.physics.max_grasp_force_n
+        self.dt = sim.timestep_s
+        self.steps_per_tick = max(1, round(1.0 / (self.spec.monitor_rate_hz * self.dt)))
+        self.rec = _Record(ctx.system, self.steps_per_tick)
+        self.events: list[Event] = []
+        self.mode = "track"
+        self.traj: Trajectory | None = None
+        self.path = np.empty((0, 10))
+        self.t_traj = 0.0
+        self.ended_at: float | None = None
+        self.scale = 1.0
+        self.slowed = False
+        self.q_hold = np.zeros(6)
+        self.q_ref = np.zeros(6)
+        self.yield_start = 0.0
+        self.low_since: float | None = None
+        self.slip_est = 0.0
+        self.repairs = self.slowdowns = self.holds = self.yields = self.regrasps = 0
+        self.attempts = 0
+        self.latencies: list[float] = []
+        self.held_ref: np.ndarray | None = None
+        self.plan_slip = 0.0  # the slip the followed trajectory's model assumes [m]
+        self.force = 0.0  # the grasp force after the last step [N]
+        self.yield_cap_m_s = 0.0  # the admittance's speed limit this tick [m/s]
+        self.tau_filtered = np.zeros(6)  # the low-passed joint torques from the grasp [N m]
+        self.last_x = np.zeros(10)  # the state the monitor read last
+        self.robot_speed = joint_limits(ctx.system)[0][:6]
+
+    # ---- bookkeeping
+    def event(self, action: str, detail: str) -> None:
+        self.events.append(Event(self.sim.time_s, action, detail))
+
+    def abort(self, reason: str) -> None:
+        self.event(ABORT, reason)
+        raise _AbortedError(reason)
+
+    # ---- the physics step with the force loop
+    def step(self) -> None:
+        sim, spec, L = self.sim, self.spec, self.limit_n
+        force = self.force
+        if self.mode != "yield" and force > spec.force_yield_fraction * L:
+            self.mode = "yield"
+            self.yields += 1
+            self.yield_start = sim.time_s
+            self.low_since = None
+            self.q_ref = sim.robot_position()
+            self.tau_filtered = sim.robot_external_torque_nm()
+            self.yield_cap_m_s = self._yield_cap(self.last_x)
+            self.event(YIELD, f"grasp force {force:.0f} N > {spec.force_yield_fraction:.0%} limit")
+        if self.mode == "track":
+            lo, hi = spec.force_slow_fraction * L, spec.force_yield_fraction * L
+            target = 1.0 if force <= lo else max(0.0, (hi - force) / (hi - lo))
+            rate = SCALE_RATE_PER_S * self.dt
+            self.scale = float(np.clip(target, self.scale - rate, self.scale + rate))
+            if self.scale < 1.0 and not self.slowed:
+                self.slowed = True
+                self.slowdowns += 1
+                self.event(SLOW_DOWN, f"grasp force {force:.0f} N")
+            elif self.scale >= 1.0 and self.slowed:
+                self.slowed = False
+                self.event(SPEED_RESTORED, f"grasp force {force:.0f} N")
+            q, qd = self.traj.sample(self.t_traj)
+            self.t_traj += self.scale * self.dt
+            sim.step(q[:6], qd[:6] * self.scale)
+        elif self.mode == "hold":
+            sim.step(self.q_hold, np.zeros(6))
+        else:
+            qd = self._admittance(force)
+            # the reference moves with the push and leaks toward where the robot is: no spring
+            # builds up between them (an actuator that lags would make one oscillate)
+            follow = self.dt / (YIELD_FOLLOW_S + self.dt)
+            self.q_ref = self.q_ref + qd * self.dt
+            self.q_ref += follow * (sim.robot_position() - self.q_ref)
+            sim.step(self.q_ref, qd)
+        self.force = sim.grasp_force_n()
+        self.rec.force(self.force)
+
+    def _admittance(self, force: float) -> np.ndarray:
+        """Robot joint speeds that give way to the arm's push [rad/s]."""
+        sim, spec = self.sim, self.spec
+        excess = force - spec.force_resume_fraction * self.limit_n
+        if excess <= 0.0:
+            return np.zeros(6)
+        # the measured joint torques, low-passed: the cuff is stiff, and an admittance on the raw
+        # signal chatters against it at the step rate
+        alpha = self.dt / (FORCE_FILTER_S + self.dt)
+        self.tau_filtered += alpha * (sim.robot_external_torque_nm() - self.tau_filtered)
+        J = sim.robot_jacobian()
+        wrench = np.linalg.lstsq(J.T, self.tau_filtered, rcond=1e-6)[0]
+        f = wrench[:3]
+        norm = float(np.linalg.norm(f))
+        if norm < 1e-9:
+            return np.zeros(6)
+        speed = min(spec.yield_admittance_m_s_n * excess, self.yield_cap_m_s)
+        twist = np.concatenate([speed * f / norm, np.zeros(3)])
+        qd = np.linalg.lstsq(J, twist, rcond=1e-3)[0]
+        worst = float(np.max(np.abs(qd) / self.robot_speed))
+        return qd / worst if worst > 1.0 else qd  # within the robot's care speed limits
+
+    # ---- the monitor
+    def run(self, first: PlanResult) -> str:
+        """Execute from ``first``; returns the failure reason or ``""``."""
+        traj = timed_path(self.ctx.system, first.path)
+        self.sim.reset(traj.positions[0])
+        self.rec.tick(0.0, self.sim.state(), self.sim.grasp_residual(), self.ctx.system)
+        self._follow(traj, first.path)
+        while True:
+            for _ in range(self.steps_per_tick):
+                self.step()
+            why = self.tick()
+            if why == "at goal":
+                return ""
+            if why:
+                self.recover(why)
+
+    def _follow(self, traj: Trajectory, path: np.ndarray, slip_m: float = 0.0) -> None:
+        self.traj, self.path, self.t_traj, self.ended_at = traj, path, 0.0, None
+        self.plan_slip = slip_m
+        self.mode, self.scale, self.slowed = "track", 1.0, False
+
+    def tick(self) -> str:
+        """One monitor tick; returns why to recover ("" for nothing, "at goal" to end)."""
+        sim, spec = self.sim, self.spec
+        t = sim.time_s
+        ref = self.traj.sample(self.t_traj)[0] if self.traj is not None else None
+        x = self.read_state(ref)
+        self.last_x = x
+        gap = self._track_slip()
+        self.rec.speed = max(self.rec.speed, float(np.abs(sim.velocity()[6:]).max()))
+        gives_way = self.mode != "track"
+        self.rec.tick(t, x, gap, self.ctx.system, sim.shoulder_range_error_rad, gives_way)
+        if t >= spec.task_time_limit_s:
+            if self.mode == "yield" or (self.yields and t - self.yield_start < spec.max_yield_s):
+                self.abort(f"person resisting: task time limit {spec.task_time_limit_s:g} s")
+            self.abort(f"task time limit {spec.task_time_limit_s:g} s reached")
+        if self.mode == "yield":
+            self.yield_cap_m_s = self._yield_cap(x)
+            force = sim.grasp_force_n()
+            if force < spec.force_resume_fraction * self.limit_n:
+                self.low_since = t if self.low_since is None else self.low_since
+                if t - self.low_since >= spec.yield_dwell_s:
+                    self.event(RESUME, f"grasp force {force:.0f} N for {spec.yield_dwell_s:g} s")
+                    return "resume after yielding"
+            else:
+                self.low_since = None
+            if t - self.yield_start > spec.max_yield_s:
+                self.abort(f"person resisting: yielded for {spec.max_yield_s:g} s")
+            return ""
+        if abs(self.slip_est - self.plan_slip) > SLIP_REPLAN_M:
+            return f"cuff {self.slip_est * 1e3:.1f} mm from where the plan holds it"
+        if gap[0] > spec.drift_contact_pos_m or gap[1] > spec.drift_contact_rot_rad:
+            return f"grasp drift {gap[0] * 1e3:.2f} mm, {gap[1]:.3f} rad"
+        why = self._guard(x, ref)
+        if why:
+            return why
+        dev = float(np.abs(x[:6] - ref[:6]).max())
+        if dev > spec.drift_joint_rad:
+            return f"robot {dev:.3f} rad off the plan"
+        if self.t_traj >= self.traj.duration_s:
+            self.ended_at = t if self.ended_at is None else self.ended_at
+            if t - self.ended_at >= SETTLE_S:
+                if _at_goal(self.base.system, x, self.goal_x):
+                    return "at goal"
+                return "trajectory ended away from the goal"
+        return ""
+
+    def _yield_cap(self, x: np.ndarray) -> float:
+        """How fast the robot may give way in the next tick [m/s]: never so fast that the
+        clearance or the arm's range of motion left beyond their guards is used up in half a
+        tick (the arm nearer the shoulder moves less than the grasp; `YIELD_LEVER_M` converts)."""
+        spec, m = self.spec, self.ctx.system.model
+        tick = self.steps_per_tick * self.dt
+        room_m = self.rec.last_clearance - spec.clearance_guard_m
+        arm = x[6:]
+        room_rad = float(np.min(np.minimum(arm - m.x_lower[6:], m.x_upper[6:] - arm)))
+        room_rad -= spec.rom_guard_rad
+        return max(0.0, min(room_m, room_rad * YIELD_LEVER_M) / (2.0 * tick))
+
+    def _guard(self, x: np.ndarray, ref: np.ndarray) -> str:
+        """A range-of-motion or clearance margin being crossed, in words, or ""."""
+        spec, m = self.spec, self.ctx.system.model
+        lo, hi = m.x_lower[6:], m.x_upper[6:]
+        arm, plan_arm = x[6:], ref[6:]
+        if self.sim.shoulder_range_error_rad > 0.5 * spec.rom_tolerance_rad:
+            return f"shoulder {self.sim.shoulder_range_error_rad:.4f} rad past its range"
+        near_gimbal = abs(abs(arm[1]) - math.pi / 2) < GIMBAL_RAD
+        for j in range(4):
+            if near_gimbal and j in (0, 2):
+                continue  # flexion and rotation are ill-defined there: the rotation excess is not
+            low = arm[j] - lo[j] < spec.rom_guard_rad and arm[j] < plan_arm[j] - ROM_PUSH_RAD
+            high = hi[j] - arm[j] < spec.rom_guard_rad and arm[j] > plan_arm[j] + ROM_PUSH_RAD
+            if low or high:
+                return (
+                    f"{JOINT_NAMES[6 + j]} pushed to within {spec.rom_guard_rad:g} rad of its range"
+                )
+        if self.rec.last_clearance < spec.clearance_guard_m:
+            return f"clearance {self.rec.last_clearance * 1e3:.1f} mm"
+        return ""
+
+    def recover(self, why: str) -> None:
+        """Hold, repair from the physical state and follow the result (or try again)."""
+        sim, spec = self.sim, self.spec
+        if why not in ("trajectory ended away from the goal",):
+            self.repairs += 1
+        while True:
+            self.attempts += 1
+            if self.attempts > MAX_REPAIR_ATTEMPTS:
+                self.abort(
+                    f"{MAX_REPAIR_ATTEMPTS} recoveries without reaching the goal; last: {why}"
+                )
+            if sim.time_s >= spec.task_time_limit_s:
+                self.abort(f"task time limit {spec.task_time_limit_s:g} s reached; last: {why}")
+            self.mode = "hold"
+            self.holds += 1
+            self.event(HOLD, why)
+            self.q_hold = sim.robot_position()
+            self.held_ref = self.read_state(self.held_ref if self.traj is None else None)
+            wall = time.perf_counter()
+            outcome = self._repair(self.held_ref, why)
+            latency = time.perf_counter() - wall
+            self.latencies.append(latency)
+            self._hold(latency if self.hold_s is None else self.hold_s)
+            if self.mode == "yield":
+                return  # the force rose while holding: yield first, recover when it falls
+            if outcome is not None:
+                action, traj, path, detail, slip = outcome
+                self.event(action, detail)
+                self._follow(traj, path, slip)
+                return
+            self._hold(RETRY_HOLD_S)
+            if self.mode == "yield":
+                return
+
+    def _hold(self, seconds: float) -> None:
+        ticks = max(1, math.ceil(seconds / (self.steps_per_tick * self.dt)))
+        for _ in range(ticks):
+            for _ in range(self.steps_per_tick):
+                self.step()
+            self.tick_while_held()
+            if self.mode == "yield":
+                return
+
+    def read_state(self, ref: np.ndarray | None) -> np.ndarray:
+        """The physical state, the shoulder's angles inside the range where they can be."""
+        m = self.ctx.system.model
+        return self.sim.state(ref, m.x_lower, m.x_upper)
+
+    def _track_slip(self) -> tuple[float, float]:
+        """Read the cuff sensor; move the estimated grasp when the cuff slid along the forearm
+        (a re-grasp estimate); return the gap at the estimated grasp (m, rad)."""
+        sim = self.sim
+        offset = sim.grasp_offset_in_robot_frame_m()
+        est = estimate_slip(offset, self.base.grasp_distance_m)
+        along = abs(est.slip_m - self.slip_est)
+        if along > self.spec.regrasp_step_m and est.across_m < 0.5 * along:
+            self.slip_est = round(est.slip_m / SLIP_RESOLUTION_M) * SLIP_RESOLUTION_M
+            self.regrasps += 1
+            self.ctx = self.base.with_grasp_distance(self.base.grasp_distance_m - self.slip_est)
+            self.event(
+                REGRASP_ESTIMATE,
+                f"cuff slid {self.slip_est * 1e3:.2f} mm toward the elbow: grasp at "
+                f"{self.ctx.grasp_distance_m * 1e3:.1f} mm from the elbow",
+            )
+        gap_vec = offset - np.array([self.slip_est, 0.0, 0.0])
+        return float(np.linalg.norm(gap_vec)), sim.grasp_residual()[1]
+
+    def tick_while_held(self) -> None:
+        sim, ctx = self.sim, self.ctx
+        x = self.read_state(self.held_ref)
+        gap = self._track_slip()
+        ctx = self.ctx
+        self.rec.tick(sim.time_s, x, gap, ctx.system, sim.shoulder_range_error_rad, True)
+
+    def _repair(
+        self, x: np.ndarray, why: str
+    ) -> tuple[str, Trajectory, np.ndarray, str, float] | None:
+        """A trajectory from the physical state ``x`` back onto a plan (and the slip its model
+        assumes), or None (an event says why)."""
+        ctx, spec, slip = self.ctx, self.spec, self.slip_est
+        corr = correct(ctx.system, ctx.planning, x, 2.0 * spec.drift_joint_rad)
+        if not corr.success:
+            self.event(NOTE, f"no correction from the measured state: {corr.reason}")
+            return None
+        remaining = self._remaining()
+        action, rest = REPAIR, None
+        if why != "trajectory ended away from the goal" and len(remaining):
+            rest = reconnect(ctx.system, corr.end, remaining)
+        detail = f"{why}: reconnected to the plan"
+        if rest is None:
+            if len(self.plans) - 1 >= spec.max_replans:
+                self.abort(f"replanning budget ({spec.max_replans}) used up; last: {why}")
+            p = self.make_plan(ctx, corr.end, len(self.plans))
+            self.plans.append(p)
+            if not p.success:
+                self.event(NOTE, f"replan failed: {p.reason}")
+                return None
+            action, rest = REPLAN, p.path
+            detail = f"{why}: new plan of {len(p.path)} waypoints"
+        if corr.recovered_rom:
+            detail += "; the arm brought back into its range"
+        try:
+            first = timed_correction(ctx.system, corr.path)
+            traj = concatenate(first, timed_path(ctx.system, rest))
+        except TimingError as exc:
+            self.event(NOTE, f"{why}: {exc}")
+            return None
+        return action, traj, np.vstack([corr.path, rest[1:]]), detail, slip
+
+    def _remaining(self) -> np.ndarray:
+        """The current path's waypoints from where the trajectory is, on the current grasp
+        model (re-solved for the robot if the grasp moved), or empty."""
+        if self.traj is None or not len(self.path):
+            return np.empty((0, 10))
+        q = self.traj.sample(self.t_traj)[0]
+        k = int(np.argmin(np.abs(self.path - q).max(axis=1)))
+        rest = self.path[k:]
+        system = self.ctx.system
+        if np.abs(rest[0] - q).max() > 0.5 or not len(rest):
+            return np.empty((0, 10))
+        if system.constraint.error(rest[-1]).pos_m <= system.scene.tolerances.contact_pos_m:
+            return rest
+        proj = system.projector("analytic")
+        out = [rest[0]]
+        for w in rest:
+            q_R, _ = proj.robot_for_arm(w[6:], out[-1][:6])
+            if q_R is None:
+                return np.empty((0, 10))
+            out.append(np.concatenate([q_R, w[6:]]))
+        moved = np.array(out[1:])
+        if not certify_path(system, moved).ok:
+            return np.empty((0, 10))
+        return moved
+
+
+def execute(
+    system: CoupledSystem | ExecutionContext,
+    start: object,
+    goal: object,
+    *,
+    planner: str = "crrtc",
+    seed: int = 0,
+    disturbance: str | None = None,
+    disturbance_scale: float = 1.0,
+    projector: str = "analytic",
+    time_limit_s: float | None = None,
+    options: PlannerOptions | None = None,
+    checker: StateChecker | None = None,
+    push: Push | None = None,
+    project_start: bool = False,
+    hold_s: float | None = None,
+) -> ExecutionResult:
+    """Plan, time, execute under ``disturbance`` with the acting monitor, until at the goal.
+
+    Args:
+        system: The scene's coupled system (its scene needs the ``[timing]``, ``[physics]``,
+            ``[disturbances]`` and ``[execution]`` tables), or its `ExecutionContext`.
+        start, goal: States (10,) [rad] as `planners.plan` takes them (arm goal mode). A start
+            off the manifold by more than the contact tolerance is refused
+            (`toolkit.OffManifoldError`) unless ``project_start``.
+        planner, projector, time_limit_s, options, checker: Passed to every `plan` call (the
+            time limit per plan).
+        seed: Seeds the first plan (replan k uses ``seed + k``) and the disturbance.
+        disturbance: A `toolkit.physics.DISTURBANCES` name or several joined by ``+`` (default:
+            `toolkit.physics.DEFAULT_DISTURBANCE`); ``disturbance_scale`` multiplies its
+            magnitudes.
+        push: A drift injected on purpose.
+        project_start: Project an off-manifold start (the result records the change).
+        hold_s: How long the robot holds per recovery in simulated time [s]; None (default):
+            as long as the recovery really took (measured).
+
+    Raises:
+        SceneError: a table the execution needs is missing.
+        UnknownNameError, ArgumentError: unknown disturbance or planner, negative scale, bad
+            arguments of `plan`.
+        StateError, OffManifoldError, ProjectionError: an invalid start or goal.
+    """
+    from toolkit.physics import DEFAULT_DISTURBANCE, Disturbance, Simulation
+
+    ctx = execution_context(system)
+    scene = ctx.system.scene
+    name = DEFAULT_DISTURBANCE if disturbance is None else disturbance
+    dist = Disturbance(
+        name, scene.disturbances, disturbance_scale, np.random.default_rng([seed, 1])
+    )
+    if push is not None and len(push.torque_nm) != len(JOINT_NAMES):
+        raise ArgumentError("push", f"torque_nm needs {len(JOINT_NAMES)} values")
+    if hold_s is not None and not (math.isfinite(hold_s) and hold_s >= 0):
+        raise ArgumentError("hold_s", f"must be a number >= 0 or None, got {hold_s}")
+    wall0 = time.perf_counter()
+
+    def make_plan(c: ExecutionContext, x: object, k: int, first: bool = False) -> PlanResult:
+        t = time.perf_counter()
+        for i, sys_ in enumerate((c.planning, c.system)):
+            try:
+                return plan(
+                    sys_,
+                    x,
+                    goal,
+                    planner=planner,
+                    projector=projector,
+                    time_limit_s=time_limit_s,
+                    seed=seed + k,
+                    options=options,
+                    checker=checker,
+                    project_start=project_start and first,
+                )
+            except (StateError, ProjectionError) as exc:
+                if i == 0 and sys_ is not c.system:
+                    continue  # inside the execution's margins: plan with the scene's own
+                if first:
+                    raise  # the caller's own start or goal is invalid
+                reason = f"cannot plan from here: {exc}"
+                return _failed_plan(reason, time.perf_counter() - t)
+        raise AssertionError("unreachable")  # pragma: no cover
+
+    first = make_plan(ctx, start, 0, first=True)
+    plans = [first]
+    while not plans[-1].success and len(plans) <= scene.execution.max_replans:
+        plans.append(make_plan(ctx, start, len(plans), True))
+    sim = Simulation(ctx.physics, dist)
+    goal_x = ctx.system.model.check_state(goal, "goal")
+    goal_point = ctx.system.model.transform_grasp_human_to_world(goal_x).translation
+    task = _Task(ctx, sim, goal_x, make_plan, plans, hold_s)
+    if push is not None:
+        sim.push = (push.time_s, push.time_s + push.duration_s, np.asarray(push.torque_nm))
+        task.events.append(Event(push.time_s, NOTE, "push injected"))
+    reason = ""
+    if not plans[-1].success:
+        reason = f"no plan in {len(plans)} attempts: {plans[-1].reason}"
+    else:
+        try:
+            reason = task.run(plans[-1])
+        except _AbortedError as exc:
+            reason = exc.reason
+        except TimingError as exc:
+            reason = f"the first plan cannot be timed: {exc}"
+        except PhysicsError as exc:
+            task.events.append(Event(exc.time_s, ABORT, str(exc)))
+            reason = str(exc)
+    return _result(ctx, task, plans, first, reason, name, seed, planner, goal_point, wall0)
+
+
+def _result(ctx, task, plans, first, reason, name, seed, planner, goal_point, wall0):
+    rec, sim, scene = task.rec, task.sim, ctx.system.scene
+    states = np.array(rec.states) if rec.states else np.empty((0, 10))
+    points = np.array(
+        [ctx.system.model.transform_grasp_human_to_world(x).translation for x in states]
+    )
+    goal_error = float(np.linalg.norm(points[-1] - goal_point)) if len(points) else math.nan
+    quasi = rec.quasi_static_force(task.steps_per_tick * task.dt)
+    peak = max(rec.force_max, default=0.0)
+    phys = scene.physics
+    if rec.violation:  # the first failure: before any abort it caused
+        reason = f"an executed state was invalid at {rec.violation}"
+    if not reason and quasi > phys.max_grasp_force_n:
+        reason = f"grasp force {quasi:.0f} N held above {phys.max_grasp_force_n:.0f} N"
+    if not reason and peak > phys.transient_grasp_force_n:
+        reason = f"transient grasp force {peak:.0f} N above {phys.transient_grasp_force_n:.0f} N"
+    outcome = (
+        "success"
+        if not reason
+        else ("person resisting" if reason.startswith("person resisting") else "failed")
+    )
+    accepted = sum(p.stats.get("checker_accepted", 0) for p in plans)
+    judged = accepted + sum(p.stats.get("checker_rejected", 0) for p in plans)
+    return ExecutionResult(
+        success=not reason,
+        outcome=outcome,
+        reason=reason,
+        scene=scene.name,
+        seed=seed,
+        planner=planner,
+        disturbance=name,
+        executed_states=states,
+        executed_times_s=np.array(rec.times),
+        executed_model_residuals=np.array(rec.model_residuals).reshape(-1, 2),
+        executed_weld_gaps=np.array(rec.gaps).reshape(-1, 2),
+        replans=len(plans) - 1,
+        repairs=task.repairs,
+        slowdowns=task.slowdowns,
+        holds=task.holds,
+        yields=task.yields,
+        regrasps=task.regrasps,
+        initial_plan_success=first.success,
+        initial_planning_time_s=first.planning_time_s,
+        total_planning_time_s=sum(p.planning_time_s for p in plans),
+        replan_latencies_s=tuple(task.latencies),
+        start_change_rad=float(first.stats.get("start_change_rad", 0.0)),
+        executed_time_s=sim.time_s,
+        wall_time_s=time.perf_counter() - wall0,
+        max_contact_pos_error_m=max((g[0] for g in rec.gaps), default=0.0),
+        max_contact_rot_error_rad=max((g[1] for g in rec.gaps), default=0.0),
+        min_clearance_m=rec.clearance,
+        max_rom_overshoot_rad=max(rec.rom, 0.0),
+        arm_contact_s=rec.person_contacts * task.steps_per_tick * task.dt,
+        peak_grasp_force_n=peak,
+        quasi_static_force_n=quasi,
+        peak_arm_speed_rad_s=rec.speed,
+        goal_error_m=goal_error,
+        ee_move_distance_m=float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
+        if len(points) > 1
+        else 0.0,
+        joint_limit_violation_fraction=rec.outside / len(states) if len(states) else 0.0,
+        projection_calls=sum(p.projection_calls for p in plans),
+        checker_acceptance_rate=accepted / judged if judged else None,
+        slip_simulated_m=sim.slip_m,
+        slip_estimated_m=task.slip_est,
+        events=tuple(sorted(task.events, key=lambda e: e.time_s)),
+    )
+
+
+def _arm_against_surroundings(system: CoupledSystem, pair: Any) -> bool:
+    """Whether a collision is the person's arm against the body or the furniture."""
+    kinds = {o.name: o.kind for o in system.scene.obstacles}
+    names = (pair.first, pair.second)
+    arm = any(n.startswith("human_") for n in names)
+    return arm and any(kinds.get(n) in ("body", "furniture") for n in names)
+
+
+def _failed_plan(reason: str, seconds: float) -> PlanResult:
+    nan = math.nan
+    e = np.empty((0, 10))
+    return PlanResult(False, reason, e, seconds, 0, 0, (), nan, nan, "", "", "", "", 0)
+
+
+def _at_goal(system: CoupledSystem, x: np.ndarray, goal_x: np.ndarray) -> bool:
+    spec = system.scene.execution
+    a = system.model.transform_grasp_human_to_world(x)
+    b = system.model.transform_grasp_human_to_world(goal_x)
+    d = np.linalg.norm(a.translation - b.translation)
+    angle = np.linalg.norm(pin.log3(a.rotation.T @ b.rotation))
+    return bool(d <= spec.goal_tolerance_m and angle <= spec.goal_tolerance_rad)

@@ -1,0 +1,164 @@
+"""Repair from the physical state: the robot moves, the person's joints are where they are.
+
+The analytic projector's rule, applied to what the simulation measures: a drifted state keeps the
+arm's four measured angles and only the robot is solved for them (nothing clips the person's
+joints into range as if they were there). Three certified pieces take the robot from where it is
+back onto a plan:
+
+1. the *correction*: the robot alone, from its measured angles to those that hold the arm where
+   it is (the arm does not move, so the contact residual falls along it);
+2. if the arm is outside the range the execution's plans keep, a *recovery* that brings it back in
+   along a chart path (arm angles interpolated, the robot solved at every waypoint), the
+   overshoot never growing;
+3. a *reconnection* onto the plan's remaining waypoints by a chart segment (a repair), or, where
+   no segment is valid, a new plan from the recovered state (a replan).
+
+`certify_correction` checks the first two as any path is checked, except that a waypoint may
+carry the residual or the range-of-motion overshoot the measured state started with, never more.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from planners.result import Certification, certify_path, densify_path
+from toolkit import CoupledSystem
+
+RECONNECT_OFFSETS: tuple[int, ...] = (0, 3, 8, 15, 30)  # waypoints past the nearest one tried
+RECONNECT_WINDOW = 60  # waypoints of the remaining plan searched for the nearest one
+
+
+@dataclass(frozen=True)
+class Correction:
+    """The robot's way from the measured state back into the plans' valid set.
+
+    Attributes:
+        success: True when every piece exists and is certified.
+        path: Waypoints (n, 10) [rad] from the measured state to ``end``.
+        end: The state the correction ends at: on the manifold, inside the range plans keep.
+        recovered_rom: True when the arm had to be brought back into its range.
+        certification: `certify_correction` of ``path``.
+        reason: ``""`` on success, else what failed.
+    """
+
+    success: bool
+    path: np.ndarray
+    end: np.ndarray
+    recovered_rom: bool
+    certification: Certification | None
+    reason: str = ""
+
+
+def rom_overshoot_rad(system: CoupledSystem, x: np.ndarray) -> float:
+    """How far the arm is past its range of motion (0 inside) [rad]."""
+    m = system.model
+    return float(max(0.0, np.max(m.x_lower[6:] - x[6:]), np.max(x[6:] - m.x_upper[6:])))
+
+
+def certify_correction(system: CoupledSystem, path: np.ndarray) -> Certification:
+    """Check a correction path from a measured state: robot limits, collisions and the step
+    bound at every waypoint; the contact residual never above the larger of the tolerance and the
+    first waypoint's, the range-of-motion overshoot never growing, and the last waypoint valid."""
+    tol = system.scene.tolerances
+    m = system.model
+    path = np.asarray(path, dtype=float)
+    first = system.constraint.error(path[0])
+    pos_cap = max(tol.contact_pos_m, first.pos_m) + 1e-9
+    rot_cap = max(tol.contact_rot_rad, first.rot_rad) + 1e-9
+    worst_p = worst_r = 0.0
+    overshoot = rom_overshoot_rad(system, path[0]) + 1e-9
+    reason = ""
+    for i, x in enumerate(path):
+        err = system.constraint.error(x)
+        worst_p, worst_r = max(worst_p, err.pos_m), max(worst_r, err.rot_rad)
+        if np.any(x[:6] < m.x_lower[:6] - 1e-9) or np.any(x[:6] > m.x_upper[:6] + 1e-9):
+            reason = f"waypoint {i}: a robot joint outside its limits"
+        elif err.pos_m > pos_cap or err.rot_rad > rot_cap:
+            reason = f"waypoint {i}: contact residual {err.pos_m:.2e} m grows"
+        elif (o := rom_overshoot_rad(system, x)) > overshoot:
+            reason = f"waypoint {i}: the arm goes further past its range ({o:.4f} rad)"
+        elif (pair := m.first_collision(x)) is not None:
+            reason = f"waypoint {i}: collision {pair}"
+        if reason:
+            break
+        overshoot = min(overshoot, rom_overshoot_rad(system, x) + 1e-9)
+    if not reason:
+        v = system.validity.is_valid(path[-1])
+        if not v.valid:
+            reason = f"last waypoint: {v.reason} ({v.detail})"
+    steps = np.abs(np.diff(path, axis=0)).max(axis=1) if len(path) > 1 else np.zeros(1)
+    if not reason and steps.max() > tol.max_step_rad + 1e-9:
+        reason = f"step {int(np.argmax(steps))}: {steps.max():.4f} rad > {tol.max_step_rad} rad"
+    return Certification(not reason, len(path), worst_p, worst_r, float(steps.max()), reason)
+
+
+def _robot_only(x: np.ndarray, q_robot: np.ndarray, step_rad: float) -> np.ndarray:
+    """Waypoints from ``x`` to the same arm angles with the robot at ``q_robot``."""
+    n = max(1, math.ceil(float(np.abs(q_robot - x[:6]).max()) / step_rad))
+    out = np.repeat(x[None], n + 1, axis=0)
+    out[:, :6] = x[:6] + np.linspace(0.0, 1.0, n + 1)[:, None] * (q_robot - x[:6])
+    return out
+
+
+def correct(
+    system: CoupledSystem, planning: CoupledSystem, x: np.ndarray, max_robot_move_rad: float
+) -> Correction:
+    """The correction (and recovery) from the measured state ``x`` (10,) [rad].
+
+    The robot is solved for the arm's measured angles (nearest its own, at most
+    ``max_robot_move_rad`` away on any joint); if the arm is outside ``planning``'s range of
+    motion, a chart path brings it to the nearest angles inside it. ``system``'s validity
+    certifies the path.
+    """
+    x = np.asarray(x, dtype=float)
+    step = system.scene.tolerances.max_step_rad
+    proj = system.projector("analytic")
+    q_R, why = proj.robot_for_arm(x[6:], x[:6])
+    if q_R is None:
+        return Correction(False, x[None], x, False, None, f"no robot posture holds the arm: {why}")
+    if np.abs(q_R - x[:6]).max() > max_robot_move_rad:
+        move = float(np.abs(q_R - x[:6]).max())
+        return Correction(False, x[None], x, False, None, f"the robot would move {move:.3f} rad")
+    path = _robot_only(x, q_R, step)
+    y = path[-1]
+    lo, hi = planning.model.x_lower[6:], planning.model.x_upper[6:]
+    inside = np.clip(y[6:], lo, hi)
+    recovered = bool(np.abs(inside - y[6:]).max() > 0.0)
+    if recovered:
+        q_in, why = proj.robot_for_arm(inside, y[:6])
+        if q_in is None:
+            return Correction(False, path, y, True, None, f"no posture inside the range: {why}")
+        dense = densify_path(np.vstack([y, np.concatenate([q_in, inside])]), proj, step)
+        if dense is None:
+            return Correction(False, path, y, True, None, "no chart path back into the range")
+        path = np.vstack([path, dense[1:]])
+    cert = certify_correction(system, path)
+    return Correction(cert.ok, path, path[-1], recovered, cert, cert.reason)
+
+
+def reconnect(system: CoupledSystem, start: np.ndarray, remaining: np.ndarray) -> np.ndarray | None:
+    """A certified path from ``start`` (on the manifold) onto the plan's ``remaining``
+    waypoints and along them to their end, or None: a chart segment to the nearest of the first
+    `RECONNECT_WINDOW` waypoints, or a few further on, whichever certifies first."""
+    if len(remaining) == 0:
+        return None
+    proj = system.projector("analytic")
+    step = system.scene.tolerances.max_step_rad
+    window = remaining[:RECONNECT_WINDOW]
+    nearest = int(np.argmin(np.abs(window - start).max(axis=1)))
+    tried: set[int] = set()
+    for offset in RECONNECT_OFFSETS:
+        k = min(nearest + offset, len(remaining) - 1)
+        if k in tried:
+            continue
+        tried.add(k)
+        dense = densify_path(np.vstack([start, remaining[k]]), proj, step)
+        if dense is None:
+            continue
+        path = np.vstack([dense, remaining[k + 1 :]])
+        if certify_path(system, dense, step).ok:
+            return path
+    return None

@@ -1,0 +1,106 @@
+"""Timed paths that are checked between their waypoints, not only at them.
+
+toppra's spline passes through a path's certified waypoints; between them it is a curve the
+certification never saw. `timed_path` samples the timed trajectory wherever it has moved half a
+step bound since the last checked sample and checks those samples as waypoints are checked. A
+sample that fails gets a denser path (twice the waypoints, projected) and a new timing; if the
+densest path still fails, or the limits are still exceeded, it is a `TimingError`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planners.execution.repair import certify_correction
+from planners.result import densify_path
+from planners.timing import Trajectory, _rest_to_rest, joint_limits, time_parameterize
+from toolkit import CoupledSystem, TimingError
+from toolkit.batched_validity import batched_validity
+
+REFINEMENTS = 2  # times a path is made denser before a failing sample is an error
+
+
+def check_indices(traj: Trajectory, spacing_rad: float) -> np.ndarray:
+    """Sample indices a check visits: one wherever some joint has moved ``spacing_rad`` since
+    the last one (and the last sample)."""
+    pos = traj.positions
+    out = [0]
+    for i in range(1, len(pos)):
+        if np.abs(pos[i] - pos[out[-1]]).max() >= spacing_rad:
+            out.append(i)
+    if out[-1] != len(pos) - 1:
+        out.append(len(pos) - 1)
+    return np.array(out)
+
+
+def _first_invalid(system: CoupledSystem, traj: Trajectory) -> tuple[float, str] | None:
+    step = system.scene.tolerances.max_step_rad
+    idx = check_indices(traj, 0.5 * step)
+    batch = batched_validity(system).check(traj.positions[idx])
+    if batch.valid.all():
+        return None
+    i = idx[int(np.argmin(batch.valid))]
+    return float(traj.times_s[i]), str(batch.reason[int(np.argmin(batch.valid))])
+
+
+def timed_path(system: CoupledSystem, path: np.ndarray) -> Trajectory:
+    """Time ``path`` (certified waypoints on the manifold) and check it between waypoints.
+
+    Raises:
+        TimingError: the trajectory still leaves the valid set between waypoints after
+            `REFINEMENTS` denser paths, or its limits cannot be met.
+    """
+    proj = system.projector("analytic")
+    step = system.scene.tolerances.max_step_rad
+    for k in range(REFINEMENTS + 1):
+        traj = time_parameterize(system, path)
+        bad = _first_invalid(system, traj)
+        if bad is None:
+            return traj
+        if k == REFINEMENTS:
+            break
+        dense = densify_path(path, proj, step / 2 ** (k + 1))
+        if dense is None:
+            break
+        path = dense
+    raise TimingError(
+        f"the timed trajectory is invalid between waypoints at t = {bad[0]:.2f} s ({bad[1]})",
+        bad[0],
+    )
+
+
+def timed_correction(system: CoupledSystem, path: np.ndarray) -> Trajectory:
+    """Time a correction path (`planners.execution.repair`) and check it between waypoints by
+    the correction's own rules; straight segments from rest to rest where the spline fails.
+
+    Raises:
+        TimingError: neither timing keeps the correction's rules.
+    """
+    path = np.asarray(path, dtype=float)
+    speed, accel = joint_limits(system)
+    period = system.scene.timing.sample_period_s
+    for timing in ("spline", "segments"):
+        if timing == "spline":
+            traj = time_parameterize(system, path)
+        else:
+            keep = np.concatenate([[True], np.abs(np.diff(path, axis=0)).max(axis=1) > 1e-9])
+            traj = _rest_to_rest(path[keep], speed, accel, period)
+        idx = check_indices(traj, 0.5 * system.scene.tolerances.max_step_rad)
+        cert = certify_correction(system, traj.positions[idx])
+        if cert.ok or "step" in cert.reason:
+            return traj
+    raise TimingError(f"the timed correction fails between waypoints: {cert.reason}")
+
+
+def concatenate(first: Trajectory, second: Trajectory) -> Trajectory:
+    """``second`` after ``first`` (both at rest where they meet)."""
+    if len(first.times_s) == 0:
+        return second
+    t = np.concatenate([first.times_s, first.duration_s + second.times_s[1:]])
+    return Trajectory(
+        t,
+        np.vstack([first.positions, second.positions[1:]]),
+        np.vstack([first.velocities, second.velocities[1:]]),
+        np.vstack([first.accelerations, second.accelerations[1:]]),
+        first.duration_s + second.duration_s,
+    )

@@ -1,0 +1,361 @@
+"""Safe execution: the monitor's actions, force limiting, repair from the physical state, slip,
+the start as given, a record that agrees with itself, timed paths checked between waypoints.
+
+Each action is triggered by a constructed disturbance, and where the action is what keeps the
+task safe, the same task with the action switched off (the scene's thresholds moved out of
+reach) is shown to fail.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+
+import mujoco
+import numpy as np
+import pytest
+
+from eval.cli import EXIT_USAGE, main
+from planners.execution import (
+    ExecutionContext,
+    Push,
+    certify_correction,
+    correct,
+    estimate_slip,
+    execute,
+    reconnect,
+    timed_path,
+)
+from planners.execution.actions import ABORT, HOLD, REGRASP_ESTIMATE, REPAIR, YIELD
+from planners.goals import sample_goal
+from planners.plan import plan
+from toolkit import (
+    CoupledSystem,
+    OffManifoldError,
+    SceneError,
+    TimingError,
+    UnknownNameError,
+    load_scene,
+)
+from toolkit.battery import load_battery, load_person
+from toolkit.physics import Disturbance, Simulation
+
+RESIST_SEED = 1  # a supine task the resisting person would push past the limit
+
+
+def _with(system: CoupledSystem, **execution) -> CoupledSystem:
+    scene = system.scene
+    spec = dataclasses.replace(scene.execution, **execution)
+    return CoupledSystem(dataclasses.replace(scene, execution=spec))
+
+
+def _condition(scene: str, name: str) -> CoupledSystem:
+    return CoupledSystem(load_battery("clinical").condition(name).apply(load_scene(scene)))
+
+
+def _past_range(system: CoupledSystem, amounts: tuple[float, ...]) -> tuple[list, int]:
+    """States that can exist: an arm joint past its range by each of ``amounts`` [rad], the
+    robot holding the arm, nothing colliding (built from sampled goals near a limit)."""
+    m = system.model
+    proj = system.projector("analytic")
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        w = sample_goal(system, rng)
+        j = 6 + int(np.argmin(np.minimum(w[6:] - m.x_lower[6:], m.x_upper[6:] - w[6:])))
+        up = m.x_upper[j] - w[j] < w[j] - m.x_lower[j]
+        out = []
+        for a in amounts:
+            x = w.copy()
+            x[j] = m.x_upper[j] + a if up else m.x_lower[j] - a
+            q_R, _ = proj.robot_for_arm(x[6:], w[:6])
+            if q_R is None or np.abs(q_R - w[:6]).max() > 0.2:
+                break
+            x[:6] = q_R
+            if m.first_collision(x) is not None:
+                break
+            out.append(x)
+        if len(out) == len(amounts):
+            return out, j
+    pytest.fail("no collision-free state past the range")
+
+
+@pytest.fixture(scope="module")
+def short(supine: CoupledSystem):
+    """A short supine query (goal seed 1) and its certified plan."""
+    goal = sample_goal(supine, np.random.default_rng(1))
+    r = plan(supine, supine.rest_state(), goal, seed=1)
+    assert r.success, r.reason
+    return goal, r.path
+
+
+# ---- repair from the physical state
+
+
+def test_a_correction_moves_the_robot_only_and_never_raises_the_residual(supine, short) -> None:
+    _, path = short
+    x = path[len(path) // 2].copy()
+    x[:6] += np.array([0.02, -0.015, 0.01, 0.0, 0.02, -0.01])  # the robot drifted off
+    c = correct(supine, supine, x, 0.1)
+    assert c.success, c.reason
+    np.testing.assert_array_equal(c.path[0], x)  # it starts where the robot is
+    np.testing.assert_array_equal(c.path[:, 6:], np.repeat(x[None, 6:], len(c.path), 0))
+    assert not c.recovered_rom
+    # independent of certify_correction: Pinocchio's residual along it never exceeds the start's
+    errs = [supine.constraint.error(w).pos_m for w in c.path]
+    assert max(errs) <= errs[0] + 1e-9
+    assert supine.validity.is_valid(c.end).valid
+    assert np.abs(np.diff(c.path, axis=0)).max() <= supine.scene.tolerances.max_step_rad + 1e-9
+
+
+def test_an_arm_past_its_range_is_brought_back_along_a_certified_path(supine) -> None:
+    """The repair never clips the person's joints: the path starts at the measured
+    out-of-range state and the overshoot only falls along it."""
+    m = supine.model
+    (x,), j = _past_range(supine, (0.03,))
+    planning = ExecutionContext.of(supine).planning
+    c = correct(supine, planning, x, 0.2)
+    assert c.success, c.reason
+    assert c.recovered_rom
+    np.testing.assert_array_equal(c.path[0], x)
+    over = [max(0.0, m.x_lower[j] - w[j], w[j] - m.x_upper[j]) for w in c.path]
+    assert over[0] == pytest.approx(0.03) and over[-1] == 0.0
+    assert all(b <= a + 1e-12 for a, b in itertools.pairwise(over))
+    assert planning.model.x_lower[j] <= c.end[j] <= planning.model.x_upper[j]
+    assert all(supine.constraint.error(w).pos_m <= 1e-3 for w in c.path)
+
+
+def test_certify_correction_refuses_what_a_correction_must_not_do(supine, short) -> None:
+    _, path = short
+    a = path[5]
+    away = a.copy()
+    away[:6] += 0.01  # on the manifold, then off it: the residual grows
+    cert = certify_correction(supine, np.stack([a, away]))
+    assert not cert.ok and "grows" in cert.reason
+    (b, c), _ = _past_range(supine, (0.01, 0.02))  # then further past the range
+    cert = certify_correction(supine, np.stack([b, c]))
+    assert not cert.ok and "further past its range" in cert.reason
+
+
+def test_reconnection_joins_the_remaining_plan_by_a_certified_segment(supine, short) -> None:
+    _, path = short
+    start = path[10].copy()
+    start[6:] += 0.02  # the arm was pushed a little
+    q_R, _ = supine.projector("analytic").robot_for_arm(start[6:], start[:6])
+    start[:6] = q_R
+    rest = reconnect(supine, start, path[8:])
+    assert rest is not None
+    np.testing.assert_array_equal(rest[0], start)
+    np.testing.assert_array_equal(rest[-1], path[-1])
+    assert all(supine.validity.is_valid(w).valid for w in rest)
+
+
+# ---- the start is the start
+
+
+def test_an_off_manifold_start_is_refused_unless_projection_is_asked_for(supine, short) -> None:
+    goal, _ = short
+    start = supine.rest_state() + 0.01
+    with pytest.raises(OffManifoldError) as err:
+        plan(supine, start, goal, seed=1)
+    e = err.value
+    assert e.contact_pos_m > supine.scene.tolerances.contact_pos_m
+    assert np.isfinite(e.nearest_change_rad) and "project_start" in str(e)
+    r = plan(supine, start, goal, seed=1, project_start=True)
+    assert r.success
+    change = float(np.abs(r.path[0] - start).max())
+    assert r.stats["start_change_rad"] == pytest.approx(change)
+    with pytest.raises(OffManifoldError):
+        execute(supine, start, goal, seed=1, disturbance="none")
+
+
+def test_m4c_plan_refuses_an_off_manifold_start(supine, capsys) -> None:
+    start = ",".join(str(v) for v in supine.rest_state() + 0.01)
+    assert main(["plan", "--scene", "supine", f"--start={start}"]) == EXIT_USAGE
+    assert "--project-start" in capsys.readouterr().err
+    assert main(["plan", "--scene", "supine", f"--start={start}", "--project-start", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["stats"]["start_change_rad"] == pytest.approx(
+        float(np.abs(np.array(out["path"][0]) - (supine.rest_state() + 0.01)).max())
+    )
+
+
+# ---- disturbances, batteries and persons as data
+
+
+def test_disturbances_combine_and_unknown_ones_are_refused(supine) -> None:
+    spec = supine.scene.disturbances
+    v = np.array([0.0, 0.0, 0.0, -1.0])  # the elbow extends at 1 rad/s
+    elbow = spec.spasticity_threshold_rad - 0.1
+    parts = [
+        Disturbance(n, spec, 1.0, np.random.default_rng(3)).arm_torque_nm(0.3, v, elbow)
+        for n in ("tremor", "spasticity")
+    ]
+    both = Disturbance("tremor+spasticity", spec, 1.0, np.random.default_rng(3))
+    np.testing.assert_allclose(both.arm_torque_nm(0.3, v, elbow), parts[0] + parts[1])
+    # the reflex: its threshold rises with the stretch speed (slope x speed) on top of damping
+    reflex = spec.spasticity_reflex_stiffness_nm_rad * (0.1 + spec.spasticity_threshold_slope_s)
+    assert parts[1][3] == pytest.approx(spec.spasticity_damping_nms_rad + reflex)
+    for bad in ("quake", "tremor+quake", "none+tremor"):
+        with pytest.raises(UnknownNameError):
+            Disturbance(bad, spec, 1.0, np.random.default_rng(0))
+
+
+def test_battery_conditions_and_persons_apply_as_data(tmp_path) -> None:
+    scene = load_scene("supine")
+    battery = load_battery("clinical")
+    c = battery.condition("resistance 30 N m")
+    assert c.apply(scene).disturbances.resist_torque_nm == 30.0
+    assert scene.disturbances.resist_torque_nm == 2.0  # the scene itself is unchanged
+    big = battery.condition("111 kg person, resistance 20 N m").apply(scene)
+    p95 = load_person("p95_man")
+    assert big.physics.body_mass_kg == p95.body_mass_kg
+    assert big.human.upper_arm_length_m == p95.upper_arm_length_m
+    bad = tmp_path / "bad.toml"
+    bad.write_text(
+        'name = "b"\ndescription = "d"\n[[conditions]]\nname = "x"\ndisturbance = "tremor"\n'
+        "tremor_torque_nn = 3.0\n"
+    )
+    with pytest.raises(SceneError, match="tremor_torque_nn"):
+        load_battery(str(bad))
+    bad.write_text(
+        'name = "b"\ndescription = "d"\n[[conditions]]\nname = "x"\ndisturbance = "tremor"\n'
+        "tremor_torque_nm = -3.0\n"
+    )
+    with pytest.raises(SceneError, match="tremor_torque_nm"):
+        battery = load_battery(str(bad))
+        battery.conditions[0].apply(scene)
+
+
+def test_two_simulations_of_one_model_do_not_interfere(supine) -> None:
+    ctx = ExecutionContext.of(supine)
+    before = ctx.physics.model.eq_data.copy()
+    spec = dataclasses.replace(supine.scene.disturbances, slip_rate_m_s=0.01, slip_max_m=0.01)
+    slipping = Simulation(ctx.physics, Disturbance("slip", spec, 1.0, np.random.default_rng(0)))
+    still = Simulation(ctx.physics, Disturbance("none", spec, 1.0, np.random.default_rng(0)))
+    x = supine.rest_state()
+    for sim in (slipping, still):
+        sim.reset(x)
+    for _ in range(500):
+        for sim in (slipping, still):
+            sim.step(x[:6], np.zeros(6))
+    assert slipping.slip_m == pytest.approx(0.01, abs=1e-4)
+    assert still.slip_m == 0.0 and still.grasp_residual()[0] < 2e-4
+    np.testing.assert_array_equal(ctx.physics.model.eq_data, before)
+    # the cuff sensor reads the slide along the forearm: the estimate is the simulated slip
+    est = estimate_slip(slipping.grasp_offset_in_robot_frame_m(), ctx.grasp_distance_m)
+    assert est.slip_m == pytest.approx(slipping.slip_m, abs=5e-4)
+    assert est.grasp_distance_m == pytest.approx(ctx.grasp_distance_m - est.slip_m)
+    mujoco.mj_forward(slipping.model, slipping.data)
+
+
+# ---- timed paths checked between waypoints
+
+
+def test_a_timed_path_is_valid_between_its_waypoints(supine, short) -> None:
+    _, path = short
+    coarse = path[::4] if len(path) % 4 == 1 else np.vstack([path[::4], path[-1]])
+    traj = timed_path(supine, coarse)
+    # every sample, one by one (not the batch the check used)
+    assert all(supine.validity.is_valid(x).valid for x in traj.positions)
+
+
+def test_a_timed_path_that_cannot_stay_valid_is_an_error(supine) -> None:
+    """Two valid states whose chart segment runs through the body: the waypoints pass, the
+    samples between them do not, and denser paths cannot help."""
+    from planners.result import densify_path
+
+    rng = np.random.default_rng(0)
+    proj = supine.projector("analytic")
+    start = supine.rest_state()
+    for _ in range(200):
+        goal = sample_goal(supine, rng)
+        dense = densify_path(np.stack([start, goal]), proj, 0.05)
+        if dense is None:
+            continue
+        bad = [not supine.validity.is_valid(w).valid for w in dense]
+        if any(bad) and not bad[0] and not bad[-1]:
+            break
+    else:
+        pytest.fail("no straight segment through an obstacle found")
+    with pytest.raises(TimingError, match="between waypoints"):
+        timed_path(supine, np.stack([start, goal]))
+
+
+# ---- the monitor's actions in executions
+
+
+def test_a_push_is_held_repaired_and_the_hold_lasts_as_long_as_the_repair(supine, short) -> None:
+    goal, _ = short
+    bump = Push(1.0, 0.3, (100.0,) + (0.0,) * 9)
+    e = execute(supine, supine.rest_state(), goal, seed=1, disturbance="none", push=bump)
+    assert e.success, e.reason
+    assert e.repairs >= 1 and len(e.replan_latencies_s) >= 1
+    holds = [ev for ev in e.events if ev.action == HOLD]
+    after = [ev for ev in e.events if ev.action == REPAIR or ev.action == "replan"]
+    assert holds and after
+    tick = 1.0 / supine.scene.execution.monitor_rate_hz
+    assert after[0].time_s - holds[0].time_s >= e.replan_latencies_s[0] - tick
+
+
+def test_a_resisting_person_is_yielded_to_and_the_force_limit_holds(supine) -> None:
+    """A person who holds every joint with up to 40 N m, once a second: without slowing down
+    and yielding the robot would push through with more than the quasi-static limit."""
+    scene = supine.scene
+    strong = dataclasses.replace(
+        scene.disturbances, resist_torque_nm=40.0, shoulder_fraction=1.0, resist_interval_s=1.0
+    )
+    system = CoupledSystem(dataclasses.replace(scene, disturbances=strong))
+    limit = system.scene.physics.max_grasp_force_n
+    goal = sample_goal(system, np.random.default_rng(RESIST_SEED))
+    e = execute(system, system.rest_state(), goal, seed=RESIST_SEED, disturbance="resist")
+    assert e.quasi_static_force_n <= limit, e.reason
+    assert e.peak_grasp_force_n <= system.scene.physics.transient_grasp_force_n
+    assert e.yields >= 1 and any(ev.action == YIELD for ev in e.events)
+    assert e.success or e.outcome == "person resisting", e.reason
+    # the same person and task with force limiting out of reach: the limit is crossed
+    off = _with(system, force_slow_fraction=50.0, force_yield_fraction=50.0)
+    f = execute(off, off.rest_state(), goal, seed=RESIST_SEED, disturbance="resist")
+    assert f.yields == 0 and f.slowdowns == 0
+    assert f.quasi_static_force_n > limit and not f.success
+
+
+def test_a_slipping_cuff_is_estimated_and_the_task_succeeds(supine, short) -> None:
+    goal, _ = short
+    system = _condition("supine", "slip 10 mm")
+    e = execute(system, system.rest_state(), goal, seed=1, disturbance="slip")
+    assert e.success, e.reason
+    assert e.regrasps >= 1 and any(ev.action == REGRASP_ESTIMATE for ev in e.events)
+    assert abs(e.slip_estimated_m - e.slip_simulated_m) <= 1e-3
+    # the record's states hold the grasp on the estimated model, as Pinocchio reads them
+    assert e.executed_model_residuals[:, 0].max() <= system.scene.tolerances.contact_pos_m
+    # without the re-grasp estimate (its step out of reach) the cuff's gap is a violation
+    off = _with(system, regrasp_step_m=0.1)
+    f = execute(off, off.rest_state(), goal, seed=1, disturbance="slip")
+    assert not f.success and "grasp gap" in f.reason and f.regrasps == 0
+
+
+def test_the_record_reproduces_the_grasp_through_pinocchio(seated) -> None:
+    goal = sample_goal(seated, np.random.default_rng(3))
+    e = execute(seated, seated.rest_state(), goal, seed=3, disturbance="tremor")
+    assert e.success, e.reason
+    tol = seated.scene.tolerances
+    errs = np.array(
+        [
+            [seated.constraint.error(x).pos_m, seated.constraint.error(x).rot_rad]
+            for x in e.executed_states
+        ]
+    )
+    np.testing.assert_allclose(errs, e.executed_model_residuals, atol=1e-12)
+    assert errs[:, 0].max() <= tol.contact_pos_m and errs[:, 1].max() <= tol.contact_rot_rad
+    # and the planning model's reading agrees with the simulated gap to a fraction of a mm
+    assert np.abs(errs[:, 0] - e.executed_weld_gaps[:, 0]).max() < 5e-4
+
+
+def test_the_task_time_limit_aborts(supine, short) -> None:
+    goal, _ = short
+    system = _with(supine, task_time_limit_s=0.5)
+    e = execute(system, system.rest_state(), goal, seed=1, disturbance="none")
+    assert not e.success and "time limit" in e.reason
+    assert e.events[-1].action == ABORT
+    assert e.executed_time_s == pytest.approx(0.5, abs=0.05)

@@ -1,0 +1,221 @@
+"""Batteries of execution conditions, and persons, as data files.
+
+A battery (``urdf/batteries/NAME.toml``) lists conditions: a name, a disturbance (components of
+`toolkit.physics.DISTURBANCES` joined by ``+``), magnitudes that replace the scene's
+``[disturbances]`` values (same keys and units), and optionally a ``person`` of
+``urdf/persons/NAME.toml`` whose body mass, segment mass fractions and arm lengths replace the
+scene's. `Condition.apply` gives the scene the condition runs on; nothing else of the scene
+changes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from toolkit.errors import SceneError
+from toolkit.execution_spec import disturbance_components, read_disturbances, require
+from toolkit.scene import Scene, _Table
+
+_PERSON_KEYS = (
+    "name",
+    "description",
+    "body_mass_kg",
+    "upper_arm_length_m",
+    "forearm_length_m",
+    "segment_mass_fractions",
+)
+
+
+@dataclass(frozen=True)
+class Person:
+    """A person's arm for the physics and planning models.
+
+    Attributes:
+        name, description: As in the file.
+        body_mass_kg: Body mass [kg].
+        upper_arm_length_m, forearm_length_m: Shoulder to elbow, elbow to wrist [m].
+        segment_mass_fractions: Upper arm, forearm, hand as fractions of body mass (3).
+    """
+
+    name: str
+    description: str
+    body_mass_kg: float
+    upper_arm_length_m: float
+    forearm_length_m: float
+    segment_mass_fractions: tuple[float, ...]
+
+    def apply(self, scene: Scene) -> Scene:
+        """``scene`` with this person's arm (lengths in the kinematics, masses in the physics).
+
+        Raises:
+            SceneError: the scene has no ``[physics]`` table.
+        """
+        require(scene, "physics")
+        human = dataclasses.replace(
+            scene.human,
+            upper_arm_length_m=self.upper_arm_length_m,
+            forearm_length_m=self.forearm_length_m,
+        )
+        physics = dataclasses.replace(
+            scene.physics,
+            body_mass_kg=self.body_mass_kg,
+            segment_mass_fractions=self.segment_mass_fractions,
+        )
+        return dataclasses.replace(scene, human=human, physics=physics)
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One condition of a battery.
+
+    Attributes:
+        name: As in the file.
+        disturbance: The disturbance name (components joined by ``+``).
+        magnitudes: The ``[disturbances]`` values it sets, in the file's keys and units.
+        person: The person's file name, or ``""`` for the scene's own arm.
+    """
+
+    name: str
+    disturbance: str
+    magnitudes: tuple[tuple[str, Any], ...]
+    person: str = ""
+
+    def apply(self, scene: Scene) -> Scene:
+        """The scene this condition runs on.
+
+        Raises:
+            SceneError: the scene lacks ``[disturbances]`` (or ``[physics]`` for a person), a
+                magnitude out of its range, or an unknown person.
+        """
+        require(scene, "disturbances")
+        table = _disturbance_table(scene)
+        table.update(dict(self.magnitudes))
+        source = f"{scene.source} + condition {self.name!r}"
+        spec = read_disturbances(_Table(table, "disturbances", source))
+        out = dataclasses.replace(scene, disturbances=spec)
+        return load_person(self.person).apply(out) if self.person else out
+
+
+@dataclass(frozen=True)
+class Battery:
+    """A named list of conditions."""
+
+    name: str
+    description: str
+    conditions: tuple[Condition, ...]
+
+    def condition(self, name: str) -> Condition:
+        for c in self.conditions:
+            if c.name == name:
+                return c
+        raise SceneError(f"no condition named {name!r}", key="conditions", source=self.name)
+
+
+def _disturbance_table(scene: Scene) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in dataclasses.asdict(scene.disturbances).items():
+        if k == "spasticity_threshold_rad":
+            out["spasticity_threshold_deg"] = math.degrees(v)
+        else:
+            out[k] = list(v) if isinstance(v, tuple) else v
+    return out
+
+
+def _read_toml(path: Path, kind: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError as exc:
+        raise SceneError(f"no such {kind} file", source=str(path)) from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SceneError(f"cannot read: {exc}", source=str(path)) from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"not valid TOML: {exc}", source=str(path)) from exc
+
+
+def _resolve(name: str, package: str, kind: str) -> Path:
+    p = Path(name)
+    if p.suffix == ".toml":
+        return p
+    builtin = resources.files(package).joinpath(f"{name}.toml")
+    if not builtin.is_file():
+        names = sorted(
+            f.name[:-5] for f in resources.files(package).iterdir() if f.name.endswith(".toml")
+        )
+        raise SceneError(f"no built-in {kind} {name!r}; built-in: {', '.join(names)}")
+    return Path(str(builtin))
+
+
+def load_person(name: str) -> Person:
+    """A built-in person (``p5_woman``, ``p95_man``) or a person TOML path.
+
+    Raises:
+        SceneError: unknown, unreadable or malformed, naming the key.
+    """
+    path = _resolve(name, "urdf.persons", "person")
+    t = _Table(_read_toml(path, "person"), "", str(path)).expect(*_PERSON_KEYS)
+    person = Person(
+        name=t.string("name"),
+        description=t.string("description"),
+        body_mass_kg=t.number("body_mass_kg", 1.0, 300.0),
+        upper_arm_length_m=t.number("upper_arm_length_m", 0.1, 0.6),
+        forearm_length_m=t.number("forearm_length_m", 0.1, 0.5),
+        segment_mass_fractions=t.vector("segment_mass_fractions", 3, 1e-4, 0.2),
+    )
+    t.done()
+    return person
+
+
+def load_battery(name: str) -> Battery:
+    """A built-in battery (``clinical``) or a battery TOML path.
+
+    Raises:
+        SceneError: unknown, unreadable or malformed (an unknown disturbance or key, a
+            duplicate condition name), naming the key.
+    """
+    path = _resolve(name, "urdf.batteries", "battery")
+    data = _read_toml(path, "battery")
+    t = _Table(data, "", str(path)).expect("name", "description", "conditions")
+    battery_name, description = t.string("name"), t.string("description")
+    raw = t.raw("conditions")
+    t.done()
+    if not isinstance(raw, list) or not raw:
+        raise SceneError("expected a list of [[conditions]]", key="conditions", source=str(path))
+    allowed = set(_disturbance_keys())
+    conditions = []
+    for i, c in enumerate(raw):
+        where = f"conditions[{i}]"
+        if not isinstance(c, dict):
+            raise SceneError("expected a table", key=where, source=str(path))
+        unknown = sorted(set(c) - allowed - {"name", "disturbance", "person"})
+        if unknown:
+            raise SceneError(f"unknown keys {unknown}", key=where, source=str(path))
+        for k in ("name", "disturbance"):
+            if not isinstance(c.get(k), str):
+                raise SceneError(f"{k}: expected a string", key=where, source=str(path))
+        try:
+            disturbance_components(c["disturbance"])
+        except Exception as exc:
+            raise SceneError(str(exc), key=f"{where}.disturbance", source=str(path)) from exc
+        person = c.get("person", "")
+        if person:
+            load_person(person)
+        mags = tuple(sorted((k, v) for k, v in c.items() if k in allowed))
+        conditions.append(Condition(c["name"], c["disturbance"], mags, person))
+    names = [c.name for c in conditions]
+    if len(set(names)) != len(names):
+        raise SceneError("two conditions share a name", key="conditions", source=str(path))
+    return Battery(battery_name, description, tuple(conditions))
+
+
+def _disturbance_keys() -> tuple[str, ...]:
+    from toolkit.execution_spec import DisturbanceSpec
+
+    return tuple(
+        k.replace("_threshold_rad", "_threshold_deg") for k in DisturbanceSpec.__dataclass_fields__
+    )
