@@ -42,6 +42,7 @@ from toolkit.battery import load_battery, load_person
 from toolkit.physics import Disturbance, Simulation
 
 RESIST_SEED = 1  # a supine task the resisting person would push past the limit
+RECORD_SEED = 404  # a short seated task
 
 
 def _with(system: CoupledSystem, **execution) -> CoupledSystem:
@@ -314,10 +315,10 @@ def test_a_resisting_person_is_yielded_to_and_the_force_limit_holds(supine) -> N
     assert e.yields >= 1 and any(ev.action == YIELD for ev in e.events)
     assert e.success or e.outcome == "person resisting", e.reason
     # the same person and task with force limiting out of reach: the limit is crossed
-    off = _with(system, force_slow_fraction=50.0, force_yield_fraction=50.0)
+    off = _with(system, force_slow_fraction=50.0, force_yield_fraction=50.0, task_time_limit_s=6.0)
     f = execute(off, off.rest_state(), goal, seed=RESIST_SEED, disturbance="resist")
     assert f.yields == 0 and f.slowdowns == 0
-    assert f.quasi_static_force_n > limit and not f.success
+    assert f.quasi_static_force_n > limit and not f.success, f.reason
 
 
 def test_a_slipping_cuff_is_estimated_and_the_task_succeeds(supine, short) -> None:
@@ -330,14 +331,14 @@ def test_a_slipping_cuff_is_estimated_and_the_task_succeeds(supine, short) -> No
     # the record's states hold the grasp on the estimated model, as Pinocchio reads them
     assert e.executed_model_residuals[:, 0].max() <= system.scene.tolerances.contact_pos_m
     # without the re-grasp estimate (its step out of reach) the cuff's gap is a violation
-    off = _with(system, regrasp_step_m=0.1)
+    off = _with(system, regrasp_step_m=0.1, task_time_limit_s=2.0)  # it fails within a second
     f = execute(off, off.rest_state(), goal, seed=1, disturbance="slip")
     assert not f.success and "grasp gap" in f.reason and f.regrasps == 0
 
 
 def test_the_record_reproduces_the_grasp_through_pinocchio(seated) -> None:
-    goal = sample_goal(seated, np.random.default_rng(3))
-    e = execute(seated, seated.rest_state(), goal, seed=3, disturbance="tremor")
+    goal = sample_goal(seated, np.random.default_rng(RECORD_SEED))
+    e = execute(seated, seated.rest_state(), goal, seed=RECORD_SEED, disturbance="tremor")
     assert e.success, e.reason
     tol = seated.scene.tolerances
     errs = np.array(

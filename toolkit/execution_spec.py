@@ -197,8 +197,9 @@ class ExecutionSpec:
         force_yield_fraction: Above this fraction the robot yields (admittance).
         force_resume_fraction: Below this fraction, for ``yield_dwell_s``, it resumes.
         yield_dwell_s: How long the force must stay low before the robot resumes [s].
-        yield_admittance_m_s_n: Speed of the grasp point per newton of force above the yield
-            threshold, while yielding [m/s/N].
+        yield_admittance_m_s_n: Speed of the grasp point per newton of force while yielding,
+            above three quarters of the resume threshold (so that the force can fall below it)
+            [m/s/N].
         max_yield_s: Yielding longer than this in one episode ends the task as "person
             resisting" [s].
         regrasp_step_m: A gap along the forearm this much beyond the estimated slip moves the

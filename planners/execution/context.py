@@ -33,12 +33,16 @@ class ExecutionContext:
         system: The scene's own system: what is valid.
         planning: The same scene with the execution's margins, for planning (may be ``system``
             itself when the scene asks for no margins).
+        fallbacks: Where a start or goal lies inside those margins: the scene with the
+            collision margin only, with the range-of-motion margin only, then the scene's own
+            system (each margin kept wherever the query allows it).
         physics: The scene's compiled MuJoCo model (never changed by a run).
         grasp_distance_m: Where the planning models hold the forearm, from the elbow [m].
     """
 
     system: CoupledSystem
     planning: CoupledSystem
+    fallbacks: tuple[CoupledSystem, ...]
     physics: PhysicsModel
     grasp_distance_m: float
     _variants: dict[int, ExecutionContext] = field(default_factory=dict, repr=False, compare=False)
@@ -56,9 +60,23 @@ class ExecutionContext:
 
     @classmethod
     def _with(cls, system: CoupledSystem, physics: PhysicsModel) -> ExecutionContext:
-        return cls(
-            system, planning_system(system), physics, system.scene.grasp.distance_from_elbow_m
+        planning = planning_system(system)
+        fallbacks = tuple(
+            dict.fromkeys(
+                (
+                    planning_system(system, rom=False),
+                    planning_system(system, collision=False),
+                    system,
+                )
+            )
         )
+        fallbacks = tuple(f for f in fallbacks if f is not planning)
+        return cls(system, planning, fallbacks, physics, system.scene.grasp.distance_from_elbow_m)
+
+    @property
+    def planning_systems(self) -> tuple[CoupledSystem, ...]:
+        """``planning``, then the ``fallbacks``: the systems a plan is tried on, in order."""
+        return (self.planning, *self.fallbacks)
 
     def with_grasp_distance(self, distance_m: float) -> ExecutionContext:
         """This context with the planning models' grasp at ``distance_m`` from the elbow [m]
@@ -72,17 +90,26 @@ class ExecutionContext:
                 scene.grasp, distance_from_elbow_m=key * _GRASP_RESOLUTION_M
             )
             moved = CoupledSystem(dataclasses.replace(scene, grasp=grasp))
-            self._variants[key] = ExecutionContext._with(moved, self.physics)
+            ctx = ExecutionContext._with(moved, self.physics)
+            for mine, theirs in zip(
+                (self.system, *self.planning_systems),
+                (ctx.system, *ctx.planning_systems),
+                strict=True,
+            ):
+                _share_collision_geometry(mine, theirs)
+            self._variants[key] = ctx
         return self._variants[key]
 
 
-def planning_system(system: CoupledSystem) -> CoupledSystem:
-    """``system``'s scene with the execution's planning margins (collision and range of
-    motion), or ``system`` itself when both margins are the scene's own."""
+def planning_system(
+    system: CoupledSystem, collision: bool = True, rom: bool = True
+) -> CoupledSystem:
+    """``system``'s scene with the execution's planning margins (``collision`` and range of
+    motion, ``rom``), or ``system`` itself when both are the scene's own."""
     scene = system.scene
     tol, spec, human = scene.tolerances, scene.execution, scene.human
-    margin = max(tol.collision_margin_m, spec.planning_collision_margin_m)
-    rom = spec.planning_rom_margin_rad
+    margin = max(tol.collision_margin_m, spec.planning_collision_margin_m if collision else 0)
+    rom = spec.planning_rom_margin_rad if rom else 0.0
     if margin == tol.collision_margin_m and rom == 0.0:
         return system
     lower = tuple(lo + rom for lo in human.rom_lower_rad)
@@ -90,6 +117,13 @@ def planning_system(system: CoupledSystem) -> CoupledSystem:
     narrowed = dataclasses.replace(human, rom_lower_rad=lower, rom_upper_rad=upper)
     wider = dataclasses.replace(tol, collision_margin_m=margin)
     return CoupledSystem(dataclasses.replace(scene, tolerances=wider, human=narrowed))
+
+
+def _share_collision_geometry(source: CoupledSystem, target: CoupledSystem) -> None:
+    """Give ``target`` the collision set of ``source``: the same scene but for where the cuff
+    holds the forearm, which moves a frame, not a collision body (extracting a collision set
+    costs most of a second)."""
+    target.model.__dict__["collision_set"] = source.model.collision_set
 
 
 _CONTEXTS: weakref.WeakKeyDictionary[CoupledSystem, ExecutionContext] = weakref.WeakKeyDictionary()

@@ -96,6 +96,7 @@ SLIP_RESOLUTION_M = 1e-4  # slip estimates are rounded to this (one planning mod
 SLIP_REPLAN_M = 2e-3  # the plan is repaired onto the estimated grasp once it is this far [m]
 GIMBAL_RAD = 0.2  # abduction this near 90 deg: flexion and rotation are guarded as one rotation
 YIELD_FOLLOW_S = 0.05  # while yielding the reference leaks to the measured position this fast [s]
+YIELD_TARGET = 0.75  # the admittance gives way down to this share of the resume threshold
 FORCE_FILTER_S = 0.02  # time constant of the admittance's force filter [s]
 YIELD_LEVER_M = 0.2  # grasp-point metres per radian of arm joint, for the yield's speed cap
 RETRY_HOLD_S = 0.2  # after a failed repair the robot holds this long before trying again [s]
@@ -249,6 +250,7 @@ class _Task:
         self.latencies: list[float] = []
         self.held_ref: np.ndarray | None = None
         self.plan_slip = 0.0  # the slip the followed trajectory's model assumes [m]
+        self.slip_dq = np.zeros(6)  # the robot's target offset for the slip it does not [rad]
         self.force = 0.0  # the grasp force after the last step [N]
         self.yield_cap_m_s = 0.0  # the admittance's speed limit this tick [m/s]
         self.tau_filtered = np.zeros(6)  # the low-passed joint torques from the grasp [N m]
@@ -290,7 +292,7 @@ class _Task:
                 self.event(SPEED_RESTORED, f"grasp force {force:.0f} N")
             q, qd = self.traj.sample(self.t_traj)
             self.t_traj += self.scale * self.dt
-            sim.step(q[:6], qd[:6] * self.scale)
+            sim.step(q[:6] + self.slip_dq, qd[:6] * self.scale)
         elif self.mode == "hold":
             sim.step(self.q_hold, np.zeros(6))
         else:
@@ -307,7 +309,7 @@ class _Task:
     def _admittance(self, force: float) -> np.ndarray:
         """Robot joint speeds that give way to the arm's push [rad/s]."""
         sim, spec = self.sim, self.spec
-        excess = force - spec.force_resume_fraction * self.limit_n
+        excess = force - YIELD_TARGET * spec.force_resume_fraction * self.limit_n
         if excess <= 0.0:
             return np.zeros(6)
         # the measured joint torques, low-passed: the cuff is stiff, and an admittance on the raw
@@ -344,7 +346,7 @@ class _Task:
 
     def _follow(self, traj: Trajectory, path: np.ndarray, slip_m: float = 0.0) -> None:
         self.traj, self.path, self.t_traj, self.ended_at = traj, path, 0.0, None
-        self.plan_slip = slip_m
+        self.plan_slip, self.slip_dq = slip_m, np.zeros(6)
         self.mode, self.scale, self.slowed = "track", 1.0, False
 
     def tick(self) -> str:
@@ -365,7 +367,9 @@ class _Task:
         if self.mode == "yield":
             self.yield_cap_m_s = self._yield_cap(x)
             force = sim.grasp_force_n()
-            if force < spec.force_resume_fraction * self.limit_n:
+            stuck = self.yield_cap_m_s == 0.0  # at a margin: giving way further is not allowed
+            low = spec.force_yield_fraction if stuck else spec.force_resume_fraction
+            if force < low * self.limit_n:
                 self.low_since = t if self.low_since is None else self.low_since
                 if t - self.low_since >= spec.yield_dwell_s:
                     self.event(RESUME, f"grasp force {force:.0f} N for {spec.yield_dwell_s:g} s")
@@ -490,8 +494,18 @@ class _Task:
                 f"cuff slid {self.slip_est * 1e3:.2f} mm toward the elbow: grasp at "
                 f"{self.ctx.grasp_distance_m * 1e3:.1f} mm from the elbow",
             )
+            self._compensate_slip()
         gap_vec = offset - np.array([self.slip_est, 0.0, 0.0])
         return float(np.linalg.norm(gap_vec)), sim.grasp_residual()[1]
+
+    def _compensate_slip(self) -> None:
+        """Until the plan is repaired onto the estimated grasp, the robot's targets are offset so
+        that the cuff sits nearer the elbow by the slip the plan does not know of (the arm stays
+        where the plan has it)."""
+        sim = self.sim
+        axis = sim.data.xmat[sim.physics.grasp_bodies[0]].reshape(3, 3)[:, 0]  # along the forearm
+        twist = np.concatenate([-(self.slip_est - self.plan_slip) * axis, np.zeros(3)])
+        self.slip_dq = np.linalg.lstsq(sim.robot_jacobian(), twist, rcond=1e-3)[0]
 
     def tick_while_held(self) -> None:
         sim, ctx = self.sim, self.ctx
@@ -619,7 +633,8 @@ def execute(
 
     def make_plan(c: ExecutionContext, x: object, k: int, first: bool = False) -> PlanResult:
         t = time.perf_counter()
-        for i, sys_ in enumerate((c.planning, c.system)):
+        systems = c.planning_systems
+        for i, sys_ in enumerate(systems):
             try:
                 return plan(
                     sys_,
@@ -634,8 +649,8 @@ def execute(
                     project_start=project_start and first,
                 )
             except (StateError, ProjectionError) as exc:
-                if i == 0 and sys_ is not c.system:
-                    continue  # inside the execution's margins: plan with the scene's own
+                if i + 1 < len(systems):
+                    continue  # inside the execution's margins: keep what the query allows
                 if first:
                     raise  # the caller's own start or goal is invalid
                 reason = f"cannot plan from here: {exc}"

@@ -89,7 +89,15 @@ class Simulation:
         ref = self._reference if reference is None else np.asarray(reference)[6:9]
         lo = None if lower is None else np.asarray(lower)[6:9]
         hi = None if upper is None else np.asarray(upper)[6:9]
-        shoulder = pm.shoulder.angles(q[pm.shoulder_qpos : pm.shoulder_qpos + 4], ref, lo, hi)
+        quat = q[pm.shoulder_qpos : pm.shoulder_qpos + 4]
+        shoulder = pm.shoulder.angles(quat, ref, lo, hi)
+        error = pm.shoulder.range_error_rad
+        if lo is not None and error > 1e-4 and reference is not None:
+            # the reference may be far (after a hold): start from the last reading as well
+            again = pm.shoulder.angles(quat, self._reference, lo, hi)
+            if pm.shoulder.range_error_rad < error:
+                shoulder, error = again, pm.shoulder.range_error_rad
+            pm.shoulder.range_error_rad = error
         self._reference = shoulder
         self.shoulder_range_error_rad = pm.shoulder.range_error_rad if lo is not None else 0.0
         return np.concatenate([q[pm.robot_qpos], shoulder, [q[pm.elbow_qpos]]])
