@@ -112,12 +112,16 @@ def _rest_to_rest(
     return Trajectory(times, pos, vel, acc_out, duration)
 
 
-def time_parameterize(system: CoupledSystem, path: np.ndarray) -> Trajectory:
-    """Time-optimal trajectory along ``path`` (n, 10) [rad], at rest at both ends.
+def time_parameterize(
+    system: CoupledSystem, path: np.ndarray, grid_points: int = GRID_POINTS
+) -> Trajectory:
+    """Time-optimal trajectory along ``path`` (n, 10) [rad], at rest at both ends, on toppra's
+    grid of ``grid_points`` (its cost grows linearly with them).
 
     Raises:
         ArgumentError: a path of the wrong shape or with non-finite values.
         SceneError: the scene has no ``[timing]`` table.
+        TimingError: the limits still exceeded after `SLOWDOWN_PASSES` uniform slow-downs.
     """
     import toppra
     import toppra.algorithm
@@ -140,7 +144,7 @@ def time_parameterize(system: CoupledSystem, path: np.ndarray) -> Trajectory:
         toppra.constraint.JointVelocityConstraint(np.stack([-speed, speed], 1) * LIMIT_MARGIN),
         toppra.constraint.JointAccelerationConstraint(np.stack([-accel, accel], 1) * LIMIT_MARGIN),
     ]
-    grid = np.linspace(0.0, 1.0, GRID_POINTS)
+    grid = np.linspace(0.0, 1.0, grid_points)
     algo = toppra.algorithm.TOPPRA(
         limits, spline, gridpoints=grid, parametrizer="ParametrizeConstAccel"
     )

@@ -144,11 +144,16 @@ def test_reconnection_joins_the_remaining_plan_by_a_certified_segment(supine, sh
     start[6:] += 0.02  # the arm was pushed a little
     q_R, _ = supine.projector("analytic").robot_for_arm(start[6:], start[:6])
     start[:6] = q_R
-    rest = reconnect(supine, start, path[8:])
-    assert rest is not None
-    np.testing.assert_array_equal(rest[0], start)
-    np.testing.assert_array_equal(rest[-1], path[-1])
-    assert all(supine.validity.is_valid(w).valid for w in rest)
+    joined = reconnect(supine, start, path[8:])
+    assert joined is not None
+    segment, tail = joined
+    np.testing.assert_array_equal(segment[0], start)
+    np.testing.assert_array_equal(segment[-1], tail[0])
+    np.testing.assert_array_equal(tail[-1], path[-1])
+    k = len(path) - len(tail)
+    np.testing.assert_array_equal(tail, path[k:])  # the plan's own waypoints from there on
+    assert all(supine.validity.is_valid(w).valid for w in segment)
+    assert np.abs(np.diff(segment, axis=0)).max() <= supine.scene.tolerances.max_step_rad + 1e-9
 
 
 # ---- the start is the start
@@ -360,3 +365,34 @@ def test_the_task_time_limit_aborts(supine, short) -> None:
     assert not e.success and "time limit" in e.reason
     assert e.events[-1].action == ABORT
     assert e.executed_time_s == pytest.approx(0.5, abs=0.05)
+
+
+def test_the_battery_runs_every_condition_and_tabulates_it(tmp_path, seated) -> None:
+    """`python -m eval.execute_50 --battery FILE` at a tiny size: one row per scene and
+    condition, each trial as `execute` itself would run it."""
+    from eval.execute_50 import main as execute_50
+    from eval.trials import digest
+
+    battery = tmp_path / "tiny.toml"
+    battery.write_text(
+        'name = "tiny"\ndescription = "two conditions"\n'
+        '[[conditions]]\nname = "none"\ndisturbance = "none"\n'
+        '[[conditions]]\nname = "tremor 3 N m"\ndisturbance = "tremor"\ntremor_torque_nm = 3.0\n'
+    )
+    out = tmp_path / "out"
+    argv = ["--battery", str(battery), "--trials", "1", "--scenes", "seated"]
+    argv += ["--seed", str(RECORD_SEED), "--out", str(out), "--workers", "1", "--no-progress"]
+    assert execute_50(argv) == 0
+    results = json.loads((out / "results.json").read_text())
+    rows = {r["condition"]: r for r in results["summary"]}
+    assert set(rows) == {"none", "tremor 3 N m"} and all(r["trials"] == 1 for r in rows.values())
+    table = (out / "table.md").read_text()
+    assert "| seated | none |" in table and "| seated | tremor 3 N m |" in table
+    trial = next(t for t in results["trials"] if t["condition"] == "none")
+    goal = sample_goal(seated, np.random.default_rng(RECORD_SEED))
+    e = execute(seated, seated.rest_state(), goal, seed=RECORD_SEED, disturbance="none")
+    assert trial["task_success"] == e.success and e.repairs == 0
+    assert trial["executed_states_sha256"] == digest(e.executed_states)
+    assert rows["none"]["success"] == int(e.success)
+    # an unknown condition is refused by name before anything runs
+    assert execute_50([*argv[:6], "--conditions", "quake", "--out", str(tmp_path / "x")]) != 0

@@ -342,6 +342,13 @@ def read_execution(t: _Table) -> ExecutionSpec:
         max_replans=int(replans),
         task_time_limit_s=t.number("task_time_limit_s", 0.1, 3600.0),
     )
+    if not spec.force_resume_fraction < spec.force_slow_fraction <= spec.force_yield_fraction:
+        raise t.error(
+            "force_slow_fraction",
+            "expected force_resume_fraction < force_slow_fraction <= force_yield_fraction, got "
+            f"{spec.force_resume_fraction}, {spec.force_slow_fraction}, "
+            f"{spec.force_yield_fraction}",
+        )
     t.done()
     return spec
 

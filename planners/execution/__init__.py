@@ -3,7 +3,8 @@ physical state, slip estimation, timed paths checked between waypoints."""
 
 from planners.execution.actions import ACTIONS, Event
 from planners.execution.context import ExecutionContext, execution_context, planning_system
-from planners.execution.executor import QUASI_STATIC_S, Push, execute
+from planners.execution.executor import Push, execute
+from planners.execution.record import QUASI_STATIC_S, Record
 from planners.execution.repair import Correction, certify_correction, correct, reconnect
 from planners.execution.result import OUTCOMES, ExecutionResult
 from planners.execution.slip import SlipEstimate, estimate_slip
@@ -18,6 +19,7 @@ __all__ = [
     "ExecutionContext",
     "ExecutionResult",
     "Push",
+    "Record",
     "SlipEstimate",
     "certify_correction",
     "correct",

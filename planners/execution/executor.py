@@ -68,10 +68,11 @@ from planners.execution.actions import (
     Event,
 )
 from planners.execution.context import ExecutionContext, execution_context
+from planners.execution.record import Record
 from planners.execution.repair import correct, reconnect
 from planners.execution.result import ExecutionResult
 from planners.execution.slip import estimate_slip
-from planners.execution.timed_path import concatenate, timed_correction, timed_path
+from planners.execution.timed_path import concatenate, still, timed_correction, timed_path
 from planners.plan import plan
 from planners.registry import PlannerOptions
 from planners.result import PlanResult, certify_path
@@ -87,9 +88,6 @@ from toolkit import (
 )
 
 SETTLE_S = 0.3  # after a trajectory ends, before the goal is judged [s]
-CLEARANCE_PERIOD_S = 0.5  # all pairs' exact distances this often; near pairs at every tick [s]
-NEAR_M = 0.03  # a pair this close at the last full pass is measured at every tick [m]
-QUASI_STATIC_S = 0.5  # a force held this long is quasi-static; shorter peaks are transients [s]
 SCALE_RATE_PER_S = 5.0  # how fast the time scaling may change [1/s]
 ROM_PUSH_RAD = 0.005  # an arm joint this much further out than the plan is being pushed [rad]
 SLIP_RESOLUTION_M = 1e-4  # slip estimates are rounded to this (one planning model each) [m]
@@ -119,94 +117,6 @@ class _AbortedError(Exception):
         self.reason = reason
 
 
-class _Record:
-    """What the monitor has measured so far."""
-
-    def __init__(self, system: CoupledSystem, steps_per_tick: int) -> None:
-        self.system = system
-        self.states: list[np.ndarray] = []
-        self.times: list[float] = []
-        self.model_residuals: list[tuple[float, float]] = []
-        self.gaps: list[tuple[float, float]] = []
-        self.rom = self.speed = 0.0
-        self.clearance = self.last_clearance = math.inf
-        self.outside = 0
-        self.person_contacts = 0  # ticks with the arm pressed against the surroundings
-        self.violation = ""
-        self.force_min: list[float] = []  # per tick: smallest and largest force of its steps
-        self.force_max: list[float] = []
-        self._tick_forces: list[float] = []
-        self._next_full = -math.inf
-        self._near = np.empty(0, dtype=int)
-        self.steps_per_tick = steps_per_tick
-
-    def force(self, f: float) -> None:
-        self._tick_forces.append(f)
-
-    def tick(
-        self,
-        t: float,
-        x: np.ndarray,
-        gap: tuple[float, float],
-        system: CoupledSystem,
-        shoulder_range_error_rad: float = 0.0,
-        robot_gives_way: bool = False,
-    ) -> None:
-        """Check ``x`` at ``t`` with the simulated grasp ``gap`` (m, rad) on ``system`` (the
-        planning model in use: the estimated grasp). The shoulder's range-of-motion excess is
-        ``shoulder_range_error_rad``: the rotation to the nearest in-range orientation (free of
-        the angles' singularity); the elbow's and the robot's are read off ``x``. While the robot
-        gives way or holds still (``robot_gives_way``), the person's arm pressed against the body
-        or the furniture is the person's doing: it is counted, not a violation."""
-        m, tol = system.model, system.scene.tolerances
-        spec = system.scene.execution
-        self.states.append(x)
-        self.times.append(t)
-        err = system.constraint.error(x)
-        self.model_residuals.append((err.pos_m, err.rot_rad))
-        self.gaps.append(gap)
-        if self._tick_forces:
-            self.force_min.append(min(self._tick_forces))
-            self.force_max.append(max(self._tick_forces))
-            self._tick_forces = []
-        over = np.maximum(m.x_lower - x, x - m.x_upper)
-        over[6:9] = shoulder_range_error_rad
-        self.rom = max(self.rom, float(over[6:].max()))
-        over[6:] -= spec.rom_tolerance_rad
-        if over.max() > 0:
-            self.outside += 1
-            self._violate(t, f"{JOINT_NAMES[int(np.argmax(over))]} outside its range")
-        pair = m.first_collision(x)  # exact, every tick
-        if pair is not None and robot_gives_way and _arm_against_surroundings(system, pair):
-            self.person_contacts += 1
-        elif pair is not None:
-            self._violate(t, f"collision {pair}")
-        # exact mesh distances cost ~30 ms for all pairs: all of them every `CLEARANCE_PERIOD_S`,
-        # in between the pairs that were near at the last pass
-        if t >= self._next_full:
-            d = m.distances(x)
-            self._near = np.flatnonzero(d < NEAR_M)
-            self._next_full = t + CLEARANCE_PERIOD_S
-        else:
-            d = m.distances(x, self._near) if self._near.size else np.array([math.inf])
-        self.last_clearance = float(d.min())
-        self.clearance = min(self.clearance, self.last_clearance)
-        if gap[0] > tol.contact_pos_m or gap[1] > tol.contact_rot_rad:
-            self._violate(t, f"grasp gap {gap[0]:.2e} m, {gap[1]:.2e} rad")
-
-    def _violate(self, t: float, text: str) -> None:
-        if not self.violation:
-            self.violation = f"t = {t:.2f} s: {text}"
-
-    def quasi_static_force(self, tick_s: float) -> float:
-        """The largest force held for at least `QUASI_STATIC_S` [N]."""
-        n = max(1, math.ceil(QUASI_STATIC_S / tick_s))
-        lows = np.array(self.force_min)
-        if len(lows) < n:
-            return float(lows.min()) if len(lows) else 0.0
-        return float(np.lib.stride_tricks.sliding_window_view(lows, n).min(axis=1).max())
-
-
 class _Task:
     """One task's control state: the trajectory, the mode, the force loop, the monitor."""
 
@@ -231,7 +141,7 @@ class _Task:
         self.limit_n = scene.physics.max_grasp_force_n
         self.dt = sim.timestep_s
         self.steps_per_tick = max(1, round(1.0 / (self.spec.monitor_rate_hz * self.dt)))
-        self.rec = _Record(ctx.system, self.steps_per_tick)
+        self.rec = Record(ctx.system, self.steps_per_tick)
         self.events: list[Event] = []
         self.mode = "track"
         self.traj: Trajectory | None = None
@@ -450,13 +360,13 @@ class _Task:
             self.held_ref = self.read_state(self.held_ref if self.traj is None else None)
             wall = time.perf_counter()
             outcome = self._repair(self.held_ref, why)
-            latency = time.perf_counter() - wall
+            latency = time.perf_counter() - wall if outcome is None else outcome[-1]
             self.latencies.append(latency)
             self._hold(latency if self.hold_s is None else self.hold_s)
             if self.mode == "yield":
                 return  # the force rose while holding: yield first, recover when it falls
             if outcome is not None:
-                action, traj, path, detail, slip = outcome
+                action, traj, path, detail, slip, _ = outcome
                 self.event(action, detail)
                 self._follow(traj, path, slip)
                 return
@@ -516,20 +426,27 @@ class _Task:
 
     def _repair(
         self, x: np.ndarray, why: str
-    ) -> tuple[str, Trajectory, np.ndarray, str, float] | None:
-        """A trajectory from the physical state ``x`` back onto a plan (and the slip its model
-        assumes), or None (an event says why)."""
+    ) -> tuple[str, Trajectory, np.ndarray, str, float, float] | None:
+        """A trajectory from the physical state ``x`` back onto a plan, the slip its model
+        assumes and how long the robot waits before it starts moving [s] (measured), or None
+        (an event says why).
+
+        The robot starts on the first part (the correction and the segment onto the plan) as
+        soon as that part is timed; the rest of the plan is timed while it moves, and where that
+        takes longer than the first part, the robot waits at their junction (the trajectory
+        holds still there for the difference)."""
+        wall = time.perf_counter()
         ctx, spec, slip = self.ctx, self.spec, self.slip_est
         corr = correct(ctx.system, ctx.planning, x, 2.0 * spec.drift_joint_rad)
         if not corr.success:
             self.event(NOTE, f"no correction from the measured state: {corr.reason}")
             return None
         remaining = self._remaining()
-        action, rest = REPAIR, None
+        action, joined = REPAIR, None
         if why != "trajectory ended away from the goal" and len(remaining):
-            rest = reconnect(ctx.system, corr.end, remaining)
+            joined = reconnect(ctx.system, corr.end, remaining)
         detail = f"{why}: reconnected to the plan"
-        if rest is None:
+        if joined is None:
             if len(self.plans) - 1 >= spec.max_replans:
                 self.abort(f"replanning budget ({spec.max_replans}) used up; last: {why}")
             p = self.make_plan(ctx, corr.end, len(self.plans))
@@ -537,17 +454,26 @@ class _Task:
             if not p.success:
                 self.event(NOTE, f"replan failed: {p.reason}")
                 return None
-            action, rest = REPLAN, p.path
+            action, segment, rest = REPLAN, corr.end[None], p.path
             detail = f"{why}: new plan of {len(p.path)} waypoints"
+        else:
+            segment, rest = joined
         if corr.recovered_rom:
             detail += "; the arm brought back into its range"
         try:
             first = timed_correction(ctx.system, corr.path)
-            traj = concatenate(first, timed_path(ctx.system, rest))
+            if len(segment) > 1:
+                first = concatenate(first, timed_path(ctx.system, segment, short=True))
+            ready = time.perf_counter() - wall
+            tail = timed_path(ctx.system, rest)
         except TimingError as exc:
             self.event(NOTE, f"{why}: {exc}")
             return None
-        return action, traj, np.vstack([corr.path, rest[1:]]), detail, slip
+        wait = time.perf_counter() - wall - ready - first.duration_s
+        if self.hold_s is None and wait > 0.0:
+            first = concatenate(first, still(first.positions[-1], wait))
+        path = np.vstack([corr.path, segment[1:], rest[1:]])
+        return action, concatenate(first, tail), path, detail, slip, ready
 
     def _remaining(self) -> np.ndarray:
         """The current path's waypoints from where the trajectory is, on the current grasp
@@ -751,14 +677,6 @@ def _result(ctx, task, plans, first, reason, name, seed, planner, goal_point, wa
         slip_estimated_m=task.slip_est,
         events=tuple(sorted(task.events, key=lambda e: e.time_s)),
     )
-
-
-def _arm_against_surroundings(system: CoupledSystem, pair: Any) -> bool:
-    """Whether a collision is the person's arm against the body or the furniture."""
-    kinds = {o.name: o.kind for o in system.scene.obstacles}
-    names = (pair.first, pair.second)
-    arm = any(n.startswith("human_") for n in names)
-    return arm and any(kinds.get(n) in ("body", "furniture") for n in names)
 
 
 def _failed_plan(reason: str, seconds: float) -> PlanResult:

@@ -139,10 +139,13 @@ def correct(
     return Correction(cert.ok, path, path[-1], recovered, cert, cert.reason)
 
 
-def reconnect(system: CoupledSystem, start: np.ndarray, remaining: np.ndarray) -> np.ndarray | None:
-    """A certified path from ``start`` (on the manifold) onto the plan's ``remaining``
-    waypoints and along them to their end, or None: a chart segment to the nearest of the first
-    `RECONNECT_WINDOW` waypoints, or a few further on, whichever certifies first."""
+def reconnect(
+    system: CoupledSystem, start: np.ndarray, remaining: np.ndarray
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """A certified chart segment from ``start`` (on the manifold) onto the plan's
+    ``remaining`` waypoints, and those waypoints from where it joins them to their end (the
+    segment's last waypoint is the tail's first), or None: the segment goes to the nearest of
+    the first `RECONNECT_WINDOW` waypoints, or a few further on, whichever certifies first."""
     if len(remaining) == 0:
         return None
     proj = system.projector("analytic")
@@ -158,7 +161,6 @@ def reconnect(system: CoupledSystem, start: np.ndarray, remaining: np.ndarray) -
         dense = densify_path(np.vstack([start, remaining[k]]), proj, step)
         if dense is None:
             continue
-        path = np.vstack([dense, remaining[k + 1 :]])
         if certify_path(system, dense, step).ok:
-            return path
+            return dense, remaining[k:]
     return None

@@ -13,7 +13,13 @@ import numpy as np
 
 from planners.execution.repair import certify_correction
 from planners.result import densify_path
-from planners.timing import Trajectory, _rest_to_rest, joint_limits, time_parameterize
+from planners.timing import (
+    GRID_POINTS,
+    Trajectory,
+    _rest_to_rest,
+    joint_limits,
+    time_parameterize,
+)
 from toolkit import CoupledSystem, TimingError
 from toolkit.batched_validity import batched_validity
 
@@ -43,8 +49,12 @@ def _first_invalid(system: CoupledSystem, traj: Trajectory) -> tuple[float, str]
     return float(traj.times_s[i]), str(batch.reason[int(np.argmin(batch.valid))])
 
 
-def timed_path(system: CoupledSystem, path: np.ndarray) -> Trajectory:
+def timed_path(system: CoupledSystem, path: np.ndarray, short: bool = False) -> Trajectory:
     """Time ``path`` (certified waypoints on the manifold) and check it between waypoints.
+
+    With ``short``, toppra's grid has four points per waypoint (at least 20, at most the
+    default): for the few waypoints of a reconnection, timed while the robot waits; the check
+    between waypoints and the re-check of the limits stay as they are.
 
     Raises:
         TimingError: the trajectory still leaves the valid set between waypoints after
@@ -53,7 +63,7 @@ def timed_path(system: CoupledSystem, path: np.ndarray) -> Trajectory:
     proj = system.projector("analytic")
     step = system.scene.tolerances.max_step_rad
     for k in range(REFINEMENTS + 1):
-        traj = time_parameterize(system, path)
+        traj = time_parameterize(system, path, _short_grid(path) if short else GRID_POINTS)
         bad = _first_invalid(system, traj)
         if bad is None:
             return traj
@@ -71,7 +81,8 @@ def timed_path(system: CoupledSystem, path: np.ndarray) -> Trajectory:
 
 def timed_correction(system: CoupledSystem, path: np.ndarray) -> Trajectory:
     """Time a correction path (`planners.execution.repair`) and check it between waypoints by
-    the correction's own rules; straight segments from rest to rest where the spline fails.
+    the correction's own rules: straight segments from rest to rest for one of at most three
+    waypoints, else a spline (straight segments where the spline fails the rules).
 
     Raises:
         TimingError: neither timing keeps the correction's rules.
@@ -79,9 +90,12 @@ def timed_correction(system: CoupledSystem, path: np.ndarray) -> Trajectory:
     path = np.asarray(path, dtype=float)
     speed, accel = joint_limits(system)
     period = system.scene.timing.sample_period_s
-    for timing in ("spline", "segments"):
+    # a correction of a waypoint or two is a straight move: from rest to rest costs nothing to
+    # time; a longer one (a recovery into the range) is a spline
+    order = ("segments", "spline") if len(path) <= 3 else ("spline", "segments")
+    for timing in order:
         if timing == "spline":
-            traj = time_parameterize(system, path)
+            traj = time_parameterize(system, path, _short_grid(path))
         else:
             keep = np.concatenate([[True], np.abs(np.diff(path, axis=0)).max(axis=1) > 1e-9])
             traj = _rest_to_rest(path[keep], speed, accel, period)
@@ -90,6 +104,17 @@ def timed_correction(system: CoupledSystem, path: np.ndarray) -> Trajectory:
         if cert.ok or "step" in cert.reason:
             return traj
     raise TimingError(f"the timed correction fails between waypoints: {cert.reason}")
+
+
+def _short_grid(path: np.ndarray) -> int:
+    """toppra's grid for a few waypoints: four points per waypoint, 20 to `GRID_POINTS`."""
+    return max(20, min(GRID_POINTS, 4 * len(path)))
+
+
+def still(x: np.ndarray, seconds: float) -> Trajectory:
+    """Holding ``x`` (10,) for ``seconds`` [s]."""
+    z = np.zeros((2, len(x)))
+    return Trajectory(np.array([0.0, seconds]), np.stack([x, x]), z, z.copy(), seconds)
 
 
 def concatenate(first: Trajectory, second: Trajectory) -> Trajectory:
