@@ -14,6 +14,7 @@ import json
 
 import mujoco
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from eval.cli import EXIT_USAGE, main
@@ -364,6 +365,12 @@ def test_the_task_time_limit_aborts(supine, short) -> None:
     e = execute(system, system.rest_state(), goal, seed=1, disturbance="none")
     assert not e.success and "time limit" in e.reason
     assert e.events[-1].action == ABORT
+    # independently: the last executed state really is farther from the goal than the tolerance
+    a = supine.model.transform_grasp_human_to_world(e.executed_states[-1])
+    b = supine.model.transform_grasp_human_to_world(goal)
+    assert np.linalg.norm(a.translation - b.translation) > 2e-5 or np.linalg.norm(
+        pin.log3(a.rotation.T @ b.rotation)
+    ) > 2e-5
     assert e.executed_time_s == pytest.approx(0.5, abs=0.05)
 
 
@@ -396,3 +403,17 @@ def test_the_battery_runs_every_condition_and_tabulates_it(tmp_path, seated) -> 
     assert rows["none"]["success"] == int(e.success)
     # an unknown condition is refused by name before anything runs
     assert execute_50([*argv[:6], "--conditions", "quake", "--out", str(tmp_path / "x")]) != 0
+
+
+def test_a_trajectory_that_ends_away_from_the_goal_is_replanned(supine, short) -> None:
+    """A goal test stricter than the robot tracks (20 um; it ends about 30 um / 0.16 mrad
+    away): every trajectory ends 'away', so the monitor replans from where the arm is, until
+    its budget is used up."""
+    goal, _ = short
+    system = _with(supine, goal_tolerance_m=2e-5, goal_tolerance_rad=2e-5, max_replans=2)
+    e = execute(system, system.rest_state(), goal, seed=1, disturbance="none", hold_s=0.05)
+    replans = [ev for ev in e.events if ev.action == "replan"]
+    assert e.replans == 2 and len(replans) == 2
+    assert all("ended away from the goal" in ev.detail for ev in replans)
+    assert not e.success and "budget (2) used up" in e.reason
+    assert e.events[-1].action == ABORT
