@@ -368,9 +368,10 @@ def test_the_task_time_limit_aborts(supine, short) -> None:
     # independently: the last executed state really is farther from the goal than the tolerance
     a = supine.model.transform_grasp_human_to_world(e.executed_states[-1])
     b = supine.model.transform_grasp_human_to_world(goal)
-    assert np.linalg.norm(a.translation - b.translation) > 2e-5 or np.linalg.norm(
-        pin.log3(a.rotation.T @ b.rotation)
-    ) > 2e-5
+    assert (
+        np.linalg.norm(a.translation - b.translation) > 2e-5
+        or np.linalg.norm(pin.log3(a.rotation.T @ b.rotation)) > 2e-5
+    )
     assert e.executed_time_s == pytest.approx(0.5, abs=0.05)
 
 
