@@ -371,9 +371,10 @@ def generate_dataset(
 ) -> Dataset:
     """Generate a dataset; reproducible for a seed whatever the number of workers.
 
-    ``map_fn(fn, chunks)``: run the chunks on an executor of your own (e.g. `eval.executor`'s
-    Ray executor; each worker builds the scene's system once); by default, ``config.workers``
-    forked processes that inherit the parent's system. Same seed, same dataset either way.
+    ``map_fn(fn, chunks)``: run the chunks on a pool of your own (e.g. the Ray trial pool of
+    `eval.experiments.trial_pool`; each worker builds the scene's system once); by default,
+    ``config.workers`` forked processes that inherit the parent's system. Same seed, same dataset
+    either way.
     """
     scene = scene if isinstance(scene, Scene) else load_scene(scene)
     n_chunks = math.ceil(config.positives / config.chunk_size)

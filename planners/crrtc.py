@@ -499,6 +499,7 @@ class CRRTConnect:
             "lattice_edges": float(found.edges),
             "lattice_time_s": time.perf_counter() - t0,
             "lattice_exhausted": float(found.exhausted),
+            "lattice_solved": float(found.goal_index >= 0),
         }
         if found.goal_index < 0:
             return None

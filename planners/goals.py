@@ -1,10 +1,15 @@
-"""Start and goal states the way the original protocol draws them."""
+"""Start and goal states the way the original protocol draws them, and the original's goal
+filter."""
 
 from __future__ import annotations
+
+import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from toolkit import CoupledSystem, StateError
+from toolkit.model import ROBOT_LINKS
 from toolkit.projectors import AnalyticProjector
 
 MAX_GOAL_TRIES = 5000
@@ -42,3 +47,61 @@ def sample_goal(
         if system.validity.is_valid(x):
             return x
     raise StateError(f"no valid goal found in {MAX_GOAL_TRIES} tries", "goal")
+
+
+ORIGINAL_MAX_TURN_RAD = math.pi / 2  # the original's bound on a robot joint's turn per half
+ORIGINAL_ROBOT_CLEARANCE_M = 0.05  # the robot at the goal, from the body and the bed
+
+
+@dataclass(frozen=True)
+class GoalFilterVerdict:
+    """Whether the original Manip4Care's goal filter admits a query, and why not.
+
+    Attributes:
+        admitted: The filter keeps the goal.
+        reason: Why it does not (``""`` when admitted).
+        max_turn_rad: The largest turn of a robot joint between the IK chain's start, middle
+            and end [rad] (NaN if a pose of the chain is out of reach).
+        robot_clearance_m: The robot's smallest distance from the body and the furniture at the
+            chain's end [m] (NaN if out of reach).
+    """
+
+    admitted: bool
+    reason: str
+    max_turn_rad: float
+    robot_clearance_m: float
+
+
+def original_goal_filter(
+    system: CoupledSystem, start: np.ndarray, goal: np.ndarray
+) -> GoalFilterVerdict:
+    """The original's goal test, on our model: the arm interpolated from ``start`` to ``goal``
+    (start, middle, end), the robot solved for each pose nearest the previous solution (its IK
+    chain); the goal is kept only if no robot joint turns by more than `ORIGINAL_MAX_TURN_RAD`
+    between two of them and the robot at the end keeps `ORIGINAL_ROBOT_CLEARANCE_M` from the
+    body and the furniture (`docs/paper.md`, "The goals are harder than the original's")."""
+    m = system.model
+    start, goal = m.check_state(start, "start"), m.check_state(goal, "goal")
+    projector = AnalyticProjector(m, system.constraint, system.ik)
+    q_R, chain = start[:6], [start[:6]]
+    for q_H in (0.5 * (start[6:] + goal[6:]), goal[6:]):
+        q_R, why = projector.robot_for_arm(q_H, q_R)
+        if q_R is None:
+            return GoalFilterVerdict(False, f"a pose of the IK chain is {why}", math.nan, math.nan)
+        chain.append(q_R)
+    turn = float(np.abs(np.diff(np.array(chain), axis=0)).max())
+    end = np.concatenate([chain[-1], goal[6:]])
+    kinds = {o.name for o in system.scene.obstacles if o.kind in ("body", "furniture")}
+    robot = set(ROBOT_LINKS)
+    pairs = [
+        k
+        for k, p in enumerate(m.pairs)
+        if (p.first in robot and p.second in kinds) or (p.second in robot and p.first in kinds)
+    ]
+    clearance = float(m.distances(end, np.array(pairs)).min()) if pairs else math.inf
+    if turn > ORIGINAL_MAX_TURN_RAD:
+        return GoalFilterVerdict(False, f"a robot joint turns {turn:.2f} rad", turn, clearance)
+    if clearance < ORIGINAL_ROBOT_CLEARANCE_M:
+        reason = f"the robot is {clearance * 100:.1f} cm from the body or furniture"
+        return GoalFilterVerdict(False, reason, turn, clearance)
+    return GoalFilterVerdict(True, "", turn, clearance)

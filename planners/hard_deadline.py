@@ -9,7 +9,11 @@ runs there.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
+import multiprocessing.connection
+import os
+import signal
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Generic, TypeVar
@@ -43,24 +47,43 @@ def _child(fn: Callable[[], object], conn: multiprocessing.connection.Connection
 
 def run_with_hard_deadline(fn: Callable[[], T], timeout_s: float) -> DeadlineOutcome[T]:
     """Call ``fn()`` in a forked child; kill the child if it has not answered in ``timeout_s``
-    [s]."""
-    ctx = multiprocessing.get_context("fork")
-    recv, send = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_child, args=(fn, send), daemon=True)
-    proc.start()
+    [s].
+
+    The child is made with ``os.fork``, not a ``multiprocessing.Process``: a daemonic process
+    (a ``multiprocessing.Pool`` worker, for one) may not start processes of that kind, and an
+    OMPL planner must work there too.
+    """
+    recv, send = multiprocessing.Pipe(duplex=False)
+    pid = os.fork()
+    if pid == 0:  # the child: answer, then leave at once (no atexit handler, no cleanup)
+        code = 0
+        try:
+            recv.close()
+            _child(fn, send)
+        except BaseException:
+            code = 1
+        finally:
+            os._exit(code)
     send.close()
+    exited = False
     try:
         if not recv.poll(timeout_s):
             return DeadlineOutcome(None, True)
         try:
             value, error = recv.recv()
         except EOFError:  # the child died without answering (a crash in native code)
-            proc.join()
-            return DeadlineOutcome(None, False, f"worker died (exit code {proc.exitcode})")
+            _, status = os.waitpid(pid, 0)
+            exited = True
+            return DeadlineOutcome(None, False, f"worker died (exit code {_exit_code(status)})")
         return DeadlineOutcome(value, False, error)
     finally:  # also on KeyboardInterrupt: never leave the worker running
         recv.close()
-        if proc.is_alive():
-            proc.kill()
-        proc.join()
-        proc.close()
+        if not exited:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+
+
+def _exit_code(status: int) -> int:
+    """``multiprocessing``'s convention: the exit code, or minus the signal that ended it."""
+    return -os.WTERMSIG(status) if os.WIFSIGNALED(status) else os.WEXITSTATUS(status)

@@ -19,7 +19,6 @@ from typing import Any
 import numpy as np
 
 from toolkit import ArgumentError, CoupledSystem, TimingError
-from toolkit.execution_spec import require
 
 LIMIT_MARGIN = 0.95  # toppra's limits, as a fraction of the scene's (it enforces them on its grid)
 SLOWDOWN_PASSES = 12  # uniform slow-downs tried before the limits count as not met
@@ -67,7 +66,7 @@ class Trajectory:
 
 def joint_limits(system: CoupledSystem) -> tuple[np.ndarray, np.ndarray]:
     """Speed (10,) [rad/s] and acceleration (10,) [rad/s^2] limits from the scene and the UR5."""
-    require(system.scene, "timing")
+    system.scene.require("timing")
     t = system.scene.timing
     robot_speed = np.asarray(system.model.model.velocityLimit)[system.model.v_index[:6]]
     speed = np.concatenate([robot_speed * t.robot_speed_care_factor, t.arm_max_speed_rad_s])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from eval.bench_validity import manifold_states as bench_states
+from eval.bench.validity import manifold_states as bench_states
 from toolkit import CoupledSystem, StateError
 from toolkit.batched_validity import BAND_M, BatchedValidity, batched_validity
 

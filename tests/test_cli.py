@@ -165,7 +165,7 @@ print(sorted(m for m in heavy if m in sys.modules), file=sys.stderr)
 def test_the_threshold_names_are_the_checkers():
     import eval.cli
 
-    assert eval.cli.THRESHOLD_NAMES == learn.THRESHOLD_NAMES
+    assert eval.arguments.THRESHOLD_NAMES == learn.THRESHOLD_NAMES
 
 
 def test_same_seed_same_plan_across_processes():

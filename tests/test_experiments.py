@@ -18,16 +18,16 @@ import pytest
 
 from eval.cli import build_parser
 from eval.cli import main as cli_main
-from eval.executor import LocalExecutor, RayExecutor, make_executor
-from eval.experiment import SCHEMA, config_of, jsonable, run_experiment, strip_timings
-from eval.experiments import EXPERIMENTS, experiment
-from eval.trials import PLANNER_LABELS, digest, system_of
+from eval.experiments.frame import SCHEMA, config_of, jsonable, run_experiment, strip_timings
+from eval.experiments.registry import EXPERIMENTS, experiment
+from eval.experiments.trial_pool import LocalTrialPool, RayTrialPool, make_trial_pool
+from eval.experiments.trials import PLANNER_LABELS, digest, system_of
 from toolkit import ArgumentError, UnknownNameError
 
 SCENES = ("supine", "seated")
 # `m4c eval all` at a tiny size, for the experiments that need its built checkpoints
 ALL = [
-    "--trials", "1", "--positives", "20", "--negatives", "100", "--epochs", "2",
+    "--trials", "1", "--seed", "1", "--positives", "20", "--negatives", "100", "--epochs", "2",
     "--onpolicy-plans", "1", "--onpolicy-features", "joints", "--projection-attempts", "8",
     "--time-limit", "5", "--workers", "1", "--no-progress",
     "--experiments", "analytical_50", "checker", "onpolicy_50",
@@ -35,17 +35,26 @@ ALL = [
 # the others, on the checker `all` built: compare executes every planner (MPPI with a short
 # limit: its rows, not its successes); stress only plans; execute_50 without MPPI (compare has it)
 OTHERS = {
-    "compare": ["--trials", "1", "--mppi-time-limit", "0.2", "--time-limit", "5"],
+    "compare": ["--trials", "1", "--seed", "1", "--mppi-time-limit", "0.2", "--time-limit", "5"],
     "stress": [
-        "--trials", "1", "--candidates", "3", "--planners", "crrtc", "learned-filter",
-        "--plan-only", "--time-limit", "5",
+        "--trials", "1", "--seed", "1", "--candidates", "3", "--planners", "crrtc",
+        "learned-filter", "--plan-only", "--time-limit", "5",
     ],
     "execute_50": [
-        "--trials", "1", "--planners", "crrtc", "--disturbances", "slip", "--time-limit", "5",
+        "--trials", "1", "--seed", "1", "--planners", "crrtc", "--disturbances", "slip",
+        "--time-limit", "5",
     ],
 }  # fmt: skip
 PLANNERS_RUN = {
-    "compare": ("crrtc", "learned-filter", "mppi", "atlas-rrtc"),
+    "analytical_50": ("crrtc", "crrtc-paper"),
+    "compare": (
+        "crrtc",
+        "learned-filter",
+        "mppi",
+        "atlas-rrtc",
+        "crrtc-paper",
+        "learned-filter-paper",
+    ),
     "stress": ("crrtc", "learned-filter"),
     "onpolicy_50": ("learned-filter",),
     "execute_50": ("crrtc",),
@@ -85,10 +94,10 @@ def _fail_on_3(x: int) -> int:
 @pytest.fixture(scope="module")
 def executor():
     """Two forked workers for every experiment of the module (each builds a scene once)."""
-    from eval.trials import preload
+    from eval.experiments.trials import preload
 
     preload(execute=True, checker=True)  # imported once here, inherited by the workers
-    ex = LocalExecutor(2, progress=False)
+    ex = LocalTrialPool(2, progress=False)
     yield ex
     ex.close()
 
@@ -96,7 +105,7 @@ def executor():
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory, executor) -> Path:
     """Every experiment once, at 1 trial per row, into one directory."""
-    from eval.all import run_all
+    from eval.experiments.suite import run_all
 
     out = tmp_path_factory.mktemp("experiments")
     run_all(build_parser().parse_args(["eval", "all", "--out", str(out), *ALL]), executor)
@@ -147,7 +156,7 @@ def test_results_json_holds_every_trial_and_its_provenance(runs, name):
     assert set(prov["versions"]) >= {"numpy", "pin", "coal", "ompl", "torch", "mujoco"}
     assert prov["versions"]["numpy"] == np.__version__
     assert prov["git"]["commit"] is None or re.fullmatch(r"[0-9a-f]{40}", prov["git"]["commit"])
-    assert doc["config"]["trials"] == 1 and doc["config"]["seed"] == 0
+    assert doc["config"]["trials"] == 1 and doc["config"]["seed"] == 1
     assert doc["summary"], "no summary rows"
     trials = doc["trials"]
     assert [t["scene"] for t in trials if t["index"] == 0]
@@ -175,7 +184,8 @@ def test_table_has_a_row_per_planner_and_scene_beside_the_paper(runs, name):
     header, rows = _tables(text)[0]
     assert "paper" in header and header.index("paper") > 1
     if name == "analytical_50":
-        assert {(r[0], r[1]) for r in rows} == {(s, "Constraint-RRTConnect") for s in SCENES}
+        labels = [PLANNER_LABELS[p].display for p in ("crrtc", "crrtc-paper")]
+        assert {(r[0], r[1]) for r in rows} == {(s, n) for s in SCENES for n in labels}
         assert header[2:4] == ["success", "paper"] and all(r[3] in ("50/50", "45/50") for r in rows)
         return
     if name == "checker":
@@ -186,14 +196,18 @@ def test_table_has_a_row_per_planner_and_scene_beside_the_paper(runs, name):
         assert all(r[header.index("paper", 4)] == "0.783" for r in projected)
         return
     want = {(PLANNER_LABELS[p].display, s) for p in PLANNERS_RUN[name] for s in SCENES}
-    assert {(r[0], r[1]) for r in rows} == want
+    derived = {PLANNER_LABELS[k].display: k for k, v in PLANNER_LABELS.items() if v.derived}
+    assert {(r[0], r[1]) for r in rows if r[0] not in derived} == want
     assert header[header.index("task success") + 1] == "paper"
     doc = _doc(runs, name)
     key = "task_success" if name in EXECUTED else "initial_plan_success"
     column = header.index(key.replace("_", " "))
-    for r in rows:  # the table's count is the trials'
+    for r in rows:  # the table's count is the trials' (a derived row's: its own row's admitted)
         label = next(k for k, v in PLANNER_LABELS.items() if v.display == r[0])
-        ts = [t for t in doc["trials"] if t["planner"] == label and t["scene"] == r[1]]
+        own = PLANNER_LABELS[label].paper_configuration_of if r[0] in derived else label
+        ts = [t for t in doc["trials"] if t["planner"] == own and t["scene"] == r[1]]
+        if r[0] in derived:
+            ts = [t for t in ts if t["original_goal_admitted"]]
         assert r[column] == f"{sum(t[key] for t in ts)}/{len(ts)}"
     if name not in EXECUTED:
         assert all(r[header.index("task success")] == "—" for r in rows)
@@ -217,8 +231,28 @@ def test_analytical_trial_is_m4c_plan_with_its_seed(runs):
         system = system_of(t["scene"])
         goal = sample_goal(system, np.random.default_rng(t["seed"]))
         np.testing.assert_array_equal(goal, t["goal"])
-        r = plan(system, system.rest_state(), goal, seed=t["seed"], time_limit_s=5.0)
+        spec = PLANNER_LABELS[t["planner"]]  # ours, and the paper's configuration
+        r = plan(
+            system,
+            system.rest_state(),
+            goal,
+            seed=t["seed"],
+            time_limit_s=5.0,
+            space=spec.space,
+            projector=spec.projector,
+        )
         assert digest(r.path) == t["path_sha256"]
+
+
+def test_the_default_planner_solves_the_easy_trials(runs):
+    """The frame's tests would pass on trials that all fail: these (goal seed 0 of each scene,
+    solved by the default planner in a few ms) must succeed, and executed ones reach the goal."""
+    for name in ("analytical_50", "compare"):
+        trials = [t for t in _doc(runs, name)["trials"] if t["planner"] == "crrtc"]
+        assert {t["scene"] for t in trials} == set(SCENES)
+        assert all(t["initial_plan_success"] for t in trials), name
+        if name in EXECUTED:
+            assert all(t["task_success"] for t in trials), [t["reason"] for t in trials]
 
 
 def test_compare_runs_every_planner_on_the_same_queries(runs):
@@ -268,17 +302,28 @@ def test_report_links_every_table_and_plot_and_says_where_we_differ(runs):
         assert f"{name}/table.md" in links and f"{name}/planning_time.png" in links
     for link in links:
         assert (runs / link).is_file(), link
-    diffs = text.split("## Where we differ from the paper, and why", 1)[1]
-    assert re.search(r"^- `\w+`, .+ because .+\.$", diffs, re.M)
+    diffs = text.split("## Where we differ from the paper, and what measures why", 1)[1]
+    # a difference is split by the ablation row where there is one, and said unmeasured elsewhere
+    measured = re.findall(
+        r"^- `analytical_50`, .+ \(crrtc-paper\), so the configuration .+\.$", diffs, re.M
+    )
+    assert measured, diffs
+    assert all(
+        "the paper's configuration on our code" in line
+        or "no ablation row measures why" in line
+        or "so the difference is everything else" in line
+        for line in diffs.splitlines()
+        if line.startswith("- `")
+    )
     built = json.loads((runs / "artefacts" / "built.json").read_text(encoding="utf-8"))
     assert built["sizes"]["positives"] == 20 and built["sizes"]["negatives"] == 100
     assert "20 positives and 100 negatives" in text
 
 
 def test_python_m_entry_gives_the_same_results(runs, tmp_path, capsys):
-    from eval import analytical_50
+    from eval.experiments import analytical_50
 
-    argv = ["--trials", "1", "--projection-attempts", "8", "--time-limit", "5.0"]
+    argv = ["--trials", "1", "--seed", "1", "--projection-attempts", "8", "--time-limit", "5.0"]
     assert analytical_50.main([*argv, "--out", str(tmp_path), "--no-progress"]) == 0
     ours = json.loads((tmp_path / "results.json").read_text(encoding="utf-8"))
     theirs = _doc(runs, "analytical_50")
@@ -288,10 +333,10 @@ def test_python_m_entry_gives_the_same_results(runs, tmp_path, capsys):
 
 
 def test_ray_gives_byte_identical_results(runs, tmp_path, ray_session):
-    argv = ["eval", "analytical_50", "--trials", "1", "--projection-attempts", "8"]
+    argv = ["eval", "analytical_50", "--trials", "1", "--seed", "1", "--projection-attempts", "8"]
     argv += ["--time-limit", "5.0", "--executor", "ray", "--out", str(tmp_path), "--no-progress"]
     args = build_parser().parse_args(argv)
-    with RayExecutor(progress=False) as ray_executor:
+    with RayTrialPool(progress=False) as ray_executor:
         assert ray_executor.workers == 2
         written = run_experiment(experiment("analytical_50"), args, ray_executor)
     ours = json.loads(written.results.read_text(encoding="utf-8"))
@@ -302,11 +347,11 @@ def test_ray_gives_byte_identical_results(runs, tmp_path, ray_session):
 
 def test_executors_keep_item_order_and_raise_a_trial_error(ray_session):
     items = list(range(7))
-    with LocalExecutor(2, progress=False) as local:
+    with LocalTrialPool(2, progress=False) as local:
         assert local.map(_square, items) == [x * x for x in items]
         with pytest.raises(ValueError, match="three"):
             local.map(_fail_on_3, items)
-    with RayExecutor(progress=False) as ray_executor:
+    with RayTrialPool(progress=False) as ray_executor:
         assert ray_executor.map(abs, [-3, 2, -1]) == [3, 2, 1]
         with pytest.raises(ValueError):
             ray_executor.map(int, ["1", "x"])
@@ -314,11 +359,11 @@ def test_executors_keep_item_order_and_raise_a_trial_error(ray_session):
 
 def test_executor_arguments_are_checked():
     with pytest.raises(UnknownNameError):
-        make_executor("dask")
+        make_trial_pool("dask")
     with pytest.raises(ArgumentError, match="--address"):
-        make_executor("local", address="10.0.0.1:6379")
+        make_trial_pool("local", address="10.0.0.1:6379")
     with pytest.raises(ArgumentError, match="--workers"):
-        LocalExecutor(0)
+        LocalTrialPool(0)
 
 
 @pytest.mark.parametrize(
@@ -358,6 +403,6 @@ def test_m4c_dataset_on_ray_gives_the_same_dataset(ray_session):
     scene = load_scene("seated")
     config = DatasetConfig(positives=60, negatives=120, workers=2)
     local = generate_dataset(scene, config, seed=5, progress=False)
-    with RayExecutor(progress=False) as ray_executor:
+    with RayTrialPool(progress=False) as ray_executor:
         remote = generate_dataset(scene, config, seed=5, progress=False, map_fn=ray_executor.map)
     assert local.digest() == remote.digest()

@@ -125,9 +125,18 @@ def test_tables_are_coals_distance_at_the_grid_points(supine, monkeypatch):
             torch.as_tensor(mid, dtype=torch.float32),
             *kin.frames(torch.as_tensor(mid, dtype=torch.float32)),
         )
-    flat = fd.tab_values.reshape(len(fd.tab_values), -1)
-    assert torch.all(dm <= flat.max(dim=1).values[:, None] + 1e-6)
-    assert torch.all(dm >= flat.min(dim=1).values[:, None] - 1e-6)
+    values = fd.tab_values.numpy()  # (T, G, G)
+    g = values.shape[-1]
+    for t, (ca, cb) in enumerate(fd.tab_column.tolist()):
+        # the four grid nodes around each state, found here from the angles alone
+        ua = np.floor((mid[:, ca] + math.pi) * g / (2 * math.pi)).astype(int) % g
+        ub = np.floor((mid[:, cb] + math.pi) * g / (2 * math.pi)).astype(int) % g
+        va, vb = (ua + 1) % g, (ub + 1) % g
+        v = values[t]
+        four = np.stack([v[ua, ub], v[va, ub], v[ua, vb], v[va, vb]])
+        assert np.all(dm[t].numpy() <= four.max(axis=0) + 1e-6)
+        assert np.all(dm[t].numpy() >= four.min(axis=0) - 1e-6)
+        assert np.ptp(four, axis=0).max() > 1e-4  # the neighbours differ: the test can fail
 
 
 def test_fast_checker_trains_reloads_and_rejects_bad_checkpoints(small_data, tmp_path, monkeypatch):

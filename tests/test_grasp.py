@@ -159,6 +159,19 @@ def test_cli_writes_a_scene_that_loads_with_the_chosen_grasp(capsys, tmp_path):
     assert written.grasp == GraspSpec(
         chosen["distance_from_elbow_m"], math.radians(chosen["roll_about_forearm_deg"])
     )
+    # the plan counts, measured again here with `plan` itself on the two scenes (the queries of
+    # the planning benchmark: goal seed 1000 + i, planner seed i): the written grasp plans as
+    # many as the scene's own
+    from planners import plan, sample_goal
+
+    def solved(scene) -> int:
+        system = CoupledSystem(scene)
+        goals = [sample_goal(system, np.random.default_rng(1000 + i)) for i in range(2)]
+        start = system.rest_state()
+        return sum(plan(system, start, g, seed=i).success for i, g in enumerate(goals))
+
+    assert solved(written) == chosen["plans_solved"]
+    assert solved(load_scene("supine")) == summary["current"]["plans_solved"]
     assert chosen["plans_solved"] >= summary["current"]["plans_solved"]
 
 

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from eval import bench_plan
+from eval.bench import plan as bench_plan
 from planners import CRRTConnectOptions, plan, sample_goal
 from planners.lattice import ROOT, LatticeSearch, _Side
 from toolkit import JOINT_NAMES, ArgumentError, export_urdf
@@ -115,7 +115,8 @@ def test_random_queries_start_and_end_exactly_and_move_in_steps():
         start = state(*rng.uniform([-0.2, -0.9, -0.3, -0.3], [0.3, 0.9, 0.3, 0.3]))
         goal = state(*rng.uniform([0.7, -0.9, -0.3, -0.3], [1.4, 0.9, 0.3, 0.3]))
         found = toy.search(step=float(rng.choice([0.1, 0.2]))).solve(start, [goal], lambda: False)
-        if found.goal_index < 0:
+        if found.goal_index < 0:  # never a silent give-up: the lattice ran out of states
+            assert found.exhausted and len(found.path) == 0
             continue
         solved += 1
         np.testing.assert_array_equal(found.path[0], start)
@@ -261,14 +262,17 @@ def test_bench_plan_runs_with_and_without_the_lattice(tmp_path, capsys):
 
 
 def test_bench_lattice_reports_each_spacing_and_refuses_bad_input(tmp_path, capsys):
-    from eval import bench_lattice
+    from eval.bench import lattice as bench_lattice
 
     out = tmp_path / "lattice.json"
     argv = ["--scene", "supine", "--trials", "0,1", "--steps-deg", "30", "--json", str(out)]
     assert bench_lattice.main(argv) == 0
     rows = json.loads(out.read_text())["rows"]
     assert [(r["step_deg"], r["trial"]) for r in rows] == [(30.0, 0), (30.0, 1)]
-    assert all(r["success"] and r["states"] > 0 for r in rows)  # easy queries
+    assert all(r["plan_success"] and r["states"] > 0 for r in rows)  # easy queries
+    for r in rows:  # the lattice's own figures: solved by it, or it ran out and the trees went on
+        assert r["lattice_success"] != r["exhausted"] or not r["plan_success"]
+        assert 0.0 < r["lattice_time_s"] <= r["plan_time_s"]
     for bad in (["--trials", "0", "--steps-deg", "0"], ["--trials", "0", "--scene", "nowhere"]):
         with pytest.raises(SystemExit) as exc:
             bench_lattice.main(bad)

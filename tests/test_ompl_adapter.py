@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import subprocess
 import sys
 import time
@@ -191,3 +192,18 @@ def test_no_nanobind_leak_at_exit() -> None:
     lines = proc.stdout.split("\n")
     assert "RRTConnect atlas True" in lines, proc.stdout
     assert "PRM tangent_bundle True" in lines, proc.stdout
+
+
+def _atlas_plan_in_a_worker(goal_seed: int) -> tuple[bool, str, bool]:
+    system = CoupledSystem("supine")
+    goal = sample_goal(system, np.random.default_rng(goal_seed))
+    r = plan(system, system.rest_state(), goal, planner="RRTConnect", space="atlas", seed=0)
+    return r.success, r.reason, multiprocessing.current_process().daemon
+
+
+def test_an_ompl_planner_plans_from_a_pool_worker() -> None:
+    """A `multiprocessing.Pool` worker is daemonic, and may not start `Process`es: the guarded
+    OMPL search forks its own worker, so it plans there as anywhere."""
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        solved, reason, daemonic = pool.apply(_atlas_plan_in_a_worker, (1000,))
+    assert daemonic and solved, reason

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from toolkit import JOINT_NAMES, PROJECTOR_NAMES, CoupledSystem, StateError, export_urdf
@@ -174,8 +174,7 @@ def test_validity_on_the_manifold_is_contact_clean(system: CoupledSystem, data) 
     """Projected states pass the contact test: only limits or collisions can fail them."""
     x = data.draw(states(system))
     r = system.projector("analytic").project(x)
-    if not r.success:
-        return
+    assume(r.success)
     assert system.validity.is_valid(r.x).reason in ("ok", "collision")
 
 

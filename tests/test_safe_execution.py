@@ -376,10 +376,10 @@ def test_the_task_time_limit_aborts(supine, short) -> None:
 
 
 def test_the_battery_runs_every_condition_and_tabulates_it(tmp_path, seated) -> None:
-    """`python -m eval.execute_50 --battery FILE` at a tiny size: one row per scene and
+    """`python -m eval.experiments.execute_50 --battery FILE` at a tiny size: one row per scene and
     condition, each trial as `execute` itself would run it."""
-    from eval.execute_50 import main as execute_50
-    from eval.trials import digest
+    from eval.experiments.execute_50 import main as execute_50
+    from eval.experiments.trials import digest
 
     battery = tmp_path / "tiny.toml"
     battery.write_text(

@@ -1,4 +1,4 @@
-"""`python -m eval.tradeoff`: quality and cost of checkpoints on a held-out dataset."""
+"""`python -m eval.bench.tradeoff`: quality and cost of checkpoints on a held-out dataset."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from sklearn.metrics import roc_auc_score
 
-from eval import tradeoff
+from eval.bench import tradeoff
 from learn import Dataset, LearnedChecker
 from learn.train import split
 

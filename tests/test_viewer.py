@@ -15,9 +15,10 @@ import pinocchio as pin
 import pytest
 from matplotlib.image import imread
 
-from eval import view
 from eval.cli import main
+from eval.viewer import page as view
 from toolkit import JOINT_NAMES, export_urdf
+from toolkit.model import GRIPPER_CLEARANCE_M
 
 CHROMIUM_FLAGS = (
     "--headless=new",
@@ -176,12 +177,17 @@ def test_times_and_long_motions(tmp_path: Path, supine, monkeypatch) -> None:
     """A timed motion keeps its times; a long one is sampled evenly, its last state kept."""
     x = supine.rest_state()
     states = np.repeat(x[None], 25, axis=0)
+    states[:, 0] += 1e-3 * np.arange(25)  # the robot turns away: each state has its own residual
     times = np.linspace(0.0, 3.0, 25) ** 2
     monkeypatch.setattr(view, "MAX_FRAMES", 10)
     html = view.write_view(supine, states, tmp_path / "v.html", times_s=times, title="t<1>")
     data = _data(html)
     keep = np.round(np.linspace(0, 24, 10)).astype(int)
+    assert keep[-1] == 24
     np.testing.assert_allclose(data["times_s"], times[keep], atol=1e-6)
+    # the frames shown are those states, the last one included (their residuals, from the model)
+    residual = [supine.constraint.error(states[k]).pos_m for k in keep]
+    np.testing.assert_allclose(data["metrics"]["contact_pos_m"], residual, rtol=1e-3, atol=1e-9)
     assert data["timing"] == "real timing; 10 of 25 samples"
     assert "<title>t&lt;1></title>" in html.read_text(encoding="utf-8")
     html = view.write_view(supine, states[:3], tmp_path / "w.html", rate_hz=4.0)
@@ -235,7 +241,7 @@ def test_missing_output_directory_fails_before_the_work(tmp_path: Path, capsys, 
 
 
 def test_import_is_light() -> None:
-    code = "import sys, eval.view; print(sorted({'meshcat', 'torch'} & set(sys.modules)))"
+    code = "import sys, eval.viewer.page; print(sorted({'meshcat', 'torch'} & set(sys.modules)))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
 
@@ -249,3 +255,8 @@ def test_rendered_scene_matches_the_model(supine) -> None:
     grasp = supine.model.transform_grasp_robot_to_world(x)
     # the drawn cylinder's axis (meshcat's y, turned onto z) is the tool's approach axis
     np.testing.assert_allclose(cyl[:3, 1], grasp.rotation[:, 2], atol=1e-9)
+    # and its end is the gripper's, which reaches the grasp on the forearm's axis
+    r, length = supine.scene.human.forearm_radius_m, supine.scene.robot.gripper_length_m
+    half = 0.5 * (length - r - GRIPPER_CLEARANCE_M)
+    end = cyl[:3, 3] + (length - half) * cyl[:3, 1]
+    np.testing.assert_allclose(end, grasp.translation, atol=1e-9)

@@ -11,7 +11,6 @@ changes.
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
@@ -19,8 +18,9 @@ from pathlib import Path
 from typing import Any
 
 from toolkit.errors import SceneError
-from toolkit.execution_spec import disturbance_components, read_disturbances, require
-from toolkit.scene import Scene, _Table
+from toolkit.execution_spec import DisturbanceSpec, disturbance_components
+from toolkit.scene import Scene
+from toolkit.table import Table, as_table, file_keys, read_fields
 
 _PERSON_KEYS = (
     "name",
@@ -56,7 +56,7 @@ class Person:
         Raises:
             SceneError: the scene has no ``[physics]`` table.
         """
-        require(scene, "physics")
+        scene.require("physics")
         human = dataclasses.replace(
             scene.human,
             upper_arm_length_m=self.upper_arm_length_m,
@@ -93,11 +93,11 @@ class Condition:
             SceneError: the scene lacks ``[disturbances]`` (or ``[physics]`` for a person), a
                 magnitude out of its range, or an unknown person.
         """
-        require(scene, "disturbances")
-        table = _disturbance_table(scene)
+        scene.require("disturbances")
+        table = as_table(scene.disturbances)
         table.update(dict(self.magnitudes))
         source = f"{scene.source} + condition {self.name!r}"
-        spec = read_disturbances(_Table(table, "disturbances", source))
+        spec = read_fields(Table(table, "disturbances", source), DisturbanceSpec)
         out = dataclasses.replace(scene, disturbances=spec)
         return load_person(self.person).apply(out) if self.person else out
 
@@ -115,16 +115,6 @@ class Battery:
             if c.name == name:
                 return c
         raise SceneError(f"no condition named {name!r}", key="conditions", source=self.name)
-
-
-def _disturbance_table(scene: Scene) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in dataclasses.asdict(scene.disturbances).items():
-        if k == "spasticity_threshold_rad":
-            out["spasticity_threshold_deg"] = math.degrees(v)
-        else:
-            out[k] = list(v) if isinstance(v, tuple) else v
-    return out
 
 
 def _read_toml(path: Path, kind: str) -> dict[str, Any]:
@@ -158,7 +148,7 @@ def load_person(name: str) -> Person:
         SceneError: unknown, unreadable or malformed, naming the key.
     """
     path = _resolve(name, "urdf.persons", "person")
-    t = _Table(_read_toml(path, "person"), "", str(path)).expect(*_PERSON_KEYS)
+    t = Table(_read_toml(path, "person"), "", str(path)).expect(*_PERSON_KEYS)
     person = Person(
         name=t.string("name"),
         description=t.string("description"),
@@ -180,13 +170,13 @@ def load_battery(name: str) -> Battery:
     """
     path = _resolve(name, "urdf.batteries", "battery")
     data = _read_toml(path, "battery")
-    t = _Table(data, "", str(path)).expect("name", "description", "conditions")
+    t = Table(data, "", str(path)).expect("name", "description", "conditions")
     battery_name, description = t.string("name"), t.string("description")
     raw = t.raw("conditions")
     t.done()
     if not isinstance(raw, list) or not raw:
         raise SceneError("expected a list of [[conditions]]", key="conditions", source=str(path))
-    allowed = set(_disturbance_keys())
+    allowed = set(file_keys(DisturbanceSpec))
     conditions = []
     for i, c in enumerate(raw):
         where = f"conditions[{i}]"
@@ -211,11 +201,3 @@ def load_battery(name: str) -> Battery:
     if len(set(names)) != len(names):
         raise SceneError("two conditions share a name", key="conditions", source=str(path))
     return Battery(battery_name, description, tuple(conditions))
-
-
-def _disturbance_keys() -> tuple[str, ...]:
-    from toolkit.execution_spec import DisturbanceSpec
-
-    return tuple(
-        k.replace("_threshold_rad", "_threshold_deg") for k in DisturbanceSpec.__dataclass_fields__
-    )

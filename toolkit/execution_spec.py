@@ -2,7 +2,9 @@
 
 These sections (``[timing]``, ``[physics]``, ``[disturbances]``, ``[execution]``) are optional in
 a scene file: planning needs none of them; time parameterisation needs ``[timing]`` and execution
-all four (`require`). Inside a section every key is required, with its unit in its name.
+all four (`toolkit.scene.Scene.require`). Inside a section every key is required, with its unit
+in its name; each field declares its bounds once (`toolkit.table.bounded`), and angles are
+given in degrees in the file (``_deg``) and held in radians.
 
 Where the built-in scenes' values come from is written beside them in ``urdf/scenes/*.toml``.
 """
@@ -11,14 +13,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
-from toolkit.errors import SceneError, UnknownNameError
+from toolkit.errors import UnknownNameError
+from toolkit.table import bounded
 
-if TYPE_CHECKING:
-    from toolkit.scene import Scene, _Table
-
-SECTIONS: tuple[str, ...] = ("timing", "physics", "disturbances", "execution")
 # The named disturbances (`toolkit.physics.Disturbance`), here so that naming one (the CLI's
 # choices) does not import MuJoCo.
 DISTURBANCES: tuple[str, ...] = (
@@ -45,11 +43,11 @@ class TimingSpec:
         sample_period_s: Spacing of the trajectory's samples [s].
     """
 
-    robot_speed_care_factor: float
-    robot_max_accel_rad_s2: float
-    arm_max_speed_rad_s: tuple[float, ...]
-    arm_max_accel_rad_s2: tuple[float, ...]
-    sample_period_s: float
+    robot_speed_care_factor: float = bounded(1e-3, 1.0)
+    robot_max_accel_rad_s2: float = bounded(1e-3, 100.0)
+    arm_max_speed_rad_s: tuple[float, ...] = bounded(0.1, 720.0, n=4, degrees=True)
+    arm_max_accel_rad_s2: tuple[float, ...] = bounded(0.1, 7200.0, n=4, degrees=True)
+    sample_period_s: float = bounded(1e-4, 0.5)
 
 
 @dataclass(frozen=True)
@@ -79,24 +77,24 @@ class PhysicsSpec:
             twice the quasi-static one).
     """
 
-    timestep_s: float
-    body_mass_kg: float
-    segment_mass_fractions: tuple[float, ...]
-    upper_arm_com_fraction: float
-    forearm_com_fraction: float
-    hand_com_from_wrist_m: float
-    gyration_fractions: tuple[float, ...]
-    shoulder_stiffness_nm_rad: float
-    elbow_stiffness_nm_rad: float
-    shoulder_damping_nms_rad: float
-    elbow_damping_nms_rad: float
-    grasp_time_constant_s: float
-    grasp_damping_ratio: float
-    grasp_torque_scale: float
-    robot_kp_nm_rad: tuple[float, ...]
-    robot_kd_nms_rad: tuple[float, ...]
-    max_grasp_force_n: float
-    transient_grasp_force_n: float
+    timestep_s: float = bounded(1e-5, 0.01)
+    body_mass_kg: float = bounded(1.0, 300.0)
+    segment_mass_fractions: tuple[float, ...] = bounded(1e-4, 0.2, n=3)
+    upper_arm_com_fraction: float = bounded(0.0, 1.0)
+    forearm_com_fraction: float = bounded(0.0, 1.0)
+    hand_com_from_wrist_m: float = bounded(0.0, 0.3)
+    gyration_fractions: tuple[float, ...] = bounded(0.01, 1.0, n=4)
+    shoulder_stiffness_nm_rad: float = bounded(0.0, 1e3)
+    elbow_stiffness_nm_rad: float = bounded(0.0, 1e3)
+    shoulder_damping_nms_rad: float = bounded(0.0, 1e3)
+    elbow_damping_nms_rad: float = bounded(0.0, 1e3)
+    grasp_time_constant_s: float = bounded(1e-4, 1.0)
+    grasp_damping_ratio: float = bounded(0.01, 10.0)
+    grasp_torque_scale: float = bounded(1e-3, 1e3)
+    robot_kp_nm_rad: tuple[float, ...] = bounded(0.0, 1e6, n=6)
+    robot_kd_nms_rad: tuple[float, ...] = bounded(0.0, 1e5, n=6)
+    max_grasp_force_n: float = bounded(1.0, 1e4)
+    transient_grasp_force_n: float = bounded(1.0, 1e4)
 
 
 @dataclass(frozen=True)
@@ -130,26 +128,32 @@ class DisturbanceSpec:
         tracking_noise_rad: Standard deviation of the noise on the robot's joint targets [rad].
     """
 
-    shoulder_fraction: float
-    tremor_torque_nm: float
-    tremor_frequency_hz: float
-    spasticity_damping_nms_rad: float
-    spasticity_reflex_stiffness_nm_rad: float
-    spasticity_threshold_rad: float
-    spasticity_threshold_slope_s: float
-    resist_torque_nm: float
-    resist_stiffness_nm_rad: float
-    resist_damping_nms_rad: float
-    resist_ramp_s: tuple[float, float]
-    resist_hold_s: float
-    resist_interval_s: float
-    spasm_torque_nm: float
-    spasm_duration_s: float
-    spasm_interval_s: float
-    slip_rate_m_s: float
-    slip_max_m: float
-    tracking_lag_s: float
-    tracking_noise_rad: float
+    shoulder_fraction: float = bounded(0.0, 1.0)
+    tremor_torque_nm: float = bounded(0.0, 100.0)
+    tremor_frequency_hz: float = bounded(0.01, 100.0)
+    spasticity_damping_nms_rad: float = bounded(0.0, 100.0)
+    spasticity_reflex_stiffness_nm_rad: float = bounded(0.0, 1e3)
+    spasticity_threshold_rad: float = bounded(-180, 180, degrees=True)
+    spasticity_threshold_slope_s: float = bounded(0.0, 10.0)
+    resist_torque_nm: float = bounded(0.0, 200.0)
+    resist_stiffness_nm_rad: float = bounded(0.0, 1e4)
+    resist_damping_nms_rad: float = bounded(0.0, 1e3)
+    resist_ramp_s: tuple[float, float] = bounded(1e-3, 10.0, n=2)
+    resist_hold_s: float = bounded(0.0, 60.0)
+    resist_interval_s: float = bounded(1e-2, 100.0)
+    spasm_torque_nm: float = bounded(0.0, 200.0)
+    spasm_duration_s: float = bounded(1e-3, 10.0)
+    spasm_interval_s: float = bounded(1e-2, 1000.0)
+    slip_rate_m_s: float = bounded(0.0, 1.0)
+    slip_max_m: float = bounded(0.0, 0.05)
+    tracking_lag_s: float = bounded(0.0, 1.0)
+    tracking_noise_rad: float = bounded(0.0, 0.1)
+
+    def problem(self) -> tuple[str, str] | None:
+        """What ties the fields together: the ramp is ``[shortest, longest]``."""
+        if self.resist_ramp_s[0] > self.resist_ramp_s[1]:
+            return "resist_ramp_s", f"expected [shortest, longest], got {list(self.resist_ramp_s)}"
+        return None
 
 
 def disturbance_components(name: str) -> tuple[str, ...]:
@@ -208,166 +212,43 @@ class ExecutionSpec:
         task_time_limit_s: Simulated time after which the task has failed [s].
     """
 
-    monitor_rate_hz: float
-    drift_contact_pos_m: float
-    drift_contact_rot_rad: float
-    drift_joint_rad: float
-    goal_tolerance_m: float
-    goal_tolerance_rad: float
-    rom_tolerance_rad: float
-    planning_collision_margin_m: float
-    planning_rom_margin_rad: float
-    rom_guard_rad: float
-    clearance_guard_m: float
-    force_slow_fraction: float
-    force_yield_fraction: float
-    force_resume_fraction: float
-    yield_dwell_s: float
-    yield_admittance_m_s_n: float
-    max_yield_s: float
-    regrasp_step_m: float
-    max_replans: int
-    task_time_limit_s: float
+    monitor_rate_hz: float = bounded(1.0, 1000.0)
+    drift_contact_pos_m: float = bounded(1e-6, 0.1)
+    drift_contact_rot_rad: float = bounded(1e-6, 1.0)
+    drift_joint_rad: float = bounded(1e-4, 1.0)
+    goal_tolerance_m: float = bounded(1e-4, 1.0)
+    goal_tolerance_rad: float = bounded(1e-4, math.pi)
+    rom_tolerance_rad: float = bounded(0.0, 0.1)
+    planning_collision_margin_m: float = bounded(0.0, 0.1)
+    planning_rom_margin_rad: float = bounded(0.0, 0.5)
+    rom_guard_rad: float = bounded(0.0, 0.5)
+    clearance_guard_m: float = bounded(0.0, 0.1)
+    force_slow_fraction: float = bounded(0.05, 1.0)
+    force_yield_fraction: float = bounded(0.05, 1.0)
+    force_resume_fraction: float = bounded(0.01, 1.0)
+    yield_dwell_s: float = bounded(0.0, 10.0)
+    yield_admittance_m_s_n: float = bounded(1e-6, 1.0)
+    max_yield_s: float = bounded(0.1, 3600.0)
+    regrasp_step_m: float = bounded(1e-5, 1.0)
+    max_replans: int = bounded(0, 1000, whole=True)
+    task_time_limit_s: float = bounded(0.1, 3600.0)
 
-
-def _radians(values: tuple[float, ...]) -> tuple[float, ...]:
-    return tuple(math.radians(v) for v in values)
-
-
-def read_timing(t: _Table) -> TimingSpec:
-    t.expect(
-        "robot_speed_care_factor",
-        "robot_max_accel_rad_s2",
-        "arm_max_speed_deg_s",
-        "arm_max_accel_deg_s2",
-        "sample_period_s",
-    )
-    spec = TimingSpec(
-        robot_speed_care_factor=t.number("robot_speed_care_factor", 1e-3, 1.0),
-        robot_max_accel_rad_s2=t.number("robot_max_accel_rad_s2", 1e-3, 100.0),
-        arm_max_speed_rad_s=_radians(t.vector("arm_max_speed_deg_s", 4, 0.1, 720.0)),
-        arm_max_accel_rad_s2=_radians(t.vector("arm_max_accel_deg_s2", 4, 0.1, 7200.0)),
-        sample_period_s=t.number("sample_period_s", 1e-4, 0.5),
-    )
-    t.done()
-    return spec
-
-
-def read_physics(t: _Table) -> PhysicsSpec:
-    t.expect(*PhysicsSpec.__dataclass_fields__)
-    spec = PhysicsSpec(
-        timestep_s=t.number("timestep_s", 1e-5, 0.01),
-        body_mass_kg=t.number("body_mass_kg", 1.0, 300.0),
-        segment_mass_fractions=t.vector("segment_mass_fractions", 3, 1e-4, 0.2),
-        upper_arm_com_fraction=t.number("upper_arm_com_fraction", 0.0, 1.0),
-        forearm_com_fraction=t.number("forearm_com_fraction", 0.0, 1.0),
-        hand_com_from_wrist_m=t.number("hand_com_from_wrist_m", 0.0, 0.3),
-        gyration_fractions=t.vector("gyration_fractions", 4, 0.01, 1.0),
-        shoulder_stiffness_nm_rad=t.number("shoulder_stiffness_nm_rad", 0.0, 1e3),
-        elbow_stiffness_nm_rad=t.number("elbow_stiffness_nm_rad", 0.0, 1e3),
-        shoulder_damping_nms_rad=t.number("shoulder_damping_nms_rad", 0.0, 1e3),
-        elbow_damping_nms_rad=t.number("elbow_damping_nms_rad", 0.0, 1e3),
-        grasp_time_constant_s=t.number("grasp_time_constant_s", 1e-4, 1.0),
-        grasp_damping_ratio=t.number("grasp_damping_ratio", 0.01, 10.0),
-        grasp_torque_scale=t.number("grasp_torque_scale", 1e-3, 1e3),
-        robot_kp_nm_rad=t.vector("robot_kp_nm_rad", 6, 0.0, 1e6),
-        robot_kd_nms_rad=t.vector("robot_kd_nms_rad", 6, 0.0, 1e5),
-        max_grasp_force_n=t.number("max_grasp_force_n", 1.0, 1e4),
-        transient_grasp_force_n=t.number("transient_grasp_force_n", 1.0, 1e4),
-    )
-    t.done()
-    return spec
-
-
-def read_disturbances(t: _Table) -> DisturbanceSpec:
-    t.expect(
-        *(
-            k.replace("_threshold_rad", "_threshold_deg")
-            for k in DisturbanceSpec.__dataclass_fields__
-        )
-    )
-    ramp = t.vector("resist_ramp_s", 2, 1e-3, 10.0)
-    if ramp[0] > ramp[1]:
-        raise t.error("resist_ramp_s", f"expected [shortest, longest], got {list(ramp)}")
-    spec = DisturbanceSpec(
-        shoulder_fraction=t.number("shoulder_fraction", 0.0, 1.0),
-        tremor_torque_nm=t.number("tremor_torque_nm", 0.0, 100.0),
-        tremor_frequency_hz=t.number("tremor_frequency_hz", 0.01, 100.0),
-        spasticity_damping_nms_rad=t.number("spasticity_damping_nms_rad", 0.0, 100.0),
-        spasticity_reflex_stiffness_nm_rad=t.number("spasticity_reflex_stiffness_nm_rad", 0.0, 1e3),
-        spasticity_threshold_rad=math.radians(t.number("spasticity_threshold_deg", -180, 180)),
-        spasticity_threshold_slope_s=t.number("spasticity_threshold_slope_s", 0.0, 10.0),
-        resist_torque_nm=t.number("resist_torque_nm", 0.0, 200.0),
-        resist_stiffness_nm_rad=t.number("resist_stiffness_nm_rad", 0.0, 1e4),
-        resist_damping_nms_rad=t.number("resist_damping_nms_rad", 0.0, 1e3),
-        resist_ramp_s=(ramp[0], ramp[1]),
-        resist_hold_s=t.number("resist_hold_s", 0.0, 60.0),
-        resist_interval_s=t.number("resist_interval_s", 1e-2, 100.0),
-        spasm_torque_nm=t.number("spasm_torque_nm", 0.0, 200.0),
-        spasm_duration_s=t.number("spasm_duration_s", 1e-3, 10.0),
-        spasm_interval_s=t.number("spasm_interval_s", 1e-2, 1000.0),
-        slip_rate_m_s=t.number("slip_rate_m_s", 0.0, 1.0),
-        slip_max_m=t.number("slip_max_m", 0.0, 0.05),
-        tracking_lag_s=t.number("tracking_lag_s", 0.0, 1.0),
-        tracking_noise_rad=t.number("tracking_noise_rad", 0.0, 0.1),
-    )
-    t.done()
-    return spec
-
-
-def read_execution(t: _Table) -> ExecutionSpec:
-    t.expect(*ExecutionSpec.__dataclass_fields__)
-    replans = t.number("max_replans", 0, 1000)
-    if replans != int(replans):
-        raise t.error("max_replans", f"expected a whole number, got {replans}")
-    spec = ExecutionSpec(
-        monitor_rate_hz=t.number("monitor_rate_hz", 1.0, 1000.0),
-        drift_contact_pos_m=t.number("drift_contact_pos_m", 1e-6, 0.1),
-        drift_contact_rot_rad=t.number("drift_contact_rot_rad", 1e-6, 1.0),
-        drift_joint_rad=t.number("drift_joint_rad", 1e-4, 1.0),
-        goal_tolerance_m=t.number("goal_tolerance_m", 1e-4, 1.0),
-        goal_tolerance_rad=t.number("goal_tolerance_rad", 1e-4, math.pi),
-        rom_tolerance_rad=t.number("rom_tolerance_rad", 0.0, 0.1),
-        planning_collision_margin_m=t.number("planning_collision_margin_m", 0.0, 0.1),
-        planning_rom_margin_rad=t.number("planning_rom_margin_rad", 0.0, 0.5),
-        rom_guard_rad=t.number("rom_guard_rad", 0.0, 0.5),
-        clearance_guard_m=t.number("clearance_guard_m", 0.0, 0.1),
-        force_slow_fraction=t.number("force_slow_fraction", 0.05, 1.0),
-        force_yield_fraction=t.number("force_yield_fraction", 0.05, 1.0),
-        force_resume_fraction=t.number("force_resume_fraction", 0.01, 1.0),
-        yield_dwell_s=t.number("yield_dwell_s", 0.0, 10.0),
-        yield_admittance_m_s_n=t.number("yield_admittance_m_s_n", 1e-6, 1.0),
-        max_yield_s=t.number("max_yield_s", 0.1, 3600.0),
-        regrasp_step_m=t.number("regrasp_step_m", 1e-5, 1.0),
-        max_replans=int(replans),
-        task_time_limit_s=t.number("task_time_limit_s", 0.1, 3600.0),
-    )
-    if not spec.force_resume_fraction < spec.force_slow_fraction <= spec.force_yield_fraction:
-        raise t.error(
-            "force_slow_fraction",
-            "expected force_resume_fraction < force_slow_fraction <= force_yield_fraction, got "
-            f"{spec.force_resume_fraction}, {spec.force_slow_fraction}, "
-            f"{spec.force_yield_fraction}",
-        )
-    t.done()
-    return spec
-
-
-READERS = {
-    "timing": read_timing,
-    "physics": read_physics,
-    "disturbances": read_disturbances,
-    "execution": read_execution,
-}
-
-
-def require(scene: Scene, *sections: str) -> None:
-    """Raise `SceneError` naming the first of ``sections`` the scene does not have."""
-    for name in sections:
-        if getattr(scene, name) is None:
-            raise SceneError(
-                f"missing table [{name}]: this scene cannot be executed without it "
-                "(see urdf/scenes/supine.toml)",
-                key=name,
-                source=scene.source,
+    def problem(self) -> tuple[str, str] | None:
+        """What ties the fields together: the force thresholds in their order."""
+        if not self.force_resume_fraction < self.force_slow_fraction <= self.force_yield_fraction:
+            return (
+                "force_slow_fraction",
+                "expected force_resume_fraction < force_slow_fraction <= force_yield_fraction, "
+                f"got {self.force_resume_fraction}, {self.force_slow_fraction}, "
+                f"{self.force_yield_fraction}",
             )
+        return None
+
+
+# a section's name in the scene file -> its dataclass (`toolkit.table.read_fields` reads it)
+SPECS: dict[str, type] = {
+    "timing": TimingSpec,
+    "physics": PhysicsSpec,
+    "disturbances": DisturbanceSpec,
+    "execution": ExecutionSpec,
+}

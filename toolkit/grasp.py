@@ -5,7 +5,7 @@ The yield of a grasp is the share of arm angles ``q_H``, drawn uniformly in the 
 for which the robot holds the arm on the inverse-kinematics branch of the rest pose (the way
 `planners.sample_goal` solves it: same configuration flags) and the state passes every validity
 test. The share for the in-limit branch nearest the rest angles (the analytic projector's rule, as
-in ``eval.bench_plan``'s projection table) is counted too. A grasp whose rest pose is not valid is
+in ``eval.bench.plan``'s projection table) is counted too. A grasp whose rest pose is not valid is
 never chosen: every plan starts there.
 
 The search: a grid of rolls and distances on one sample of arm states (common random numbers, so

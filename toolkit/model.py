@@ -17,7 +17,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache, cached_property
 from pathlib import Path
-from typing import TYPE_CHECKING
 from xml.sax.saxutils import quoteattr
 
 import coal
@@ -25,6 +24,8 @@ import numpy as np
 import pinocchio as pin
 
 from toolkit.errors import OutputPathError, SceneError, StateError
+from toolkit.geometry.collision_set import CollisionSet
+from toolkit.geometry.tree import KinematicTree
 from toolkit.human_arm import (
     GRASP_HUMAN_FRAME,
     HUMAN_FOREARM_LINK,
@@ -35,9 +36,6 @@ from toolkit.human_arm import (
     origin_xml,
 )
 from toolkit.scene import Obstacle, Scene
-
-if TYPE_CHECKING:
-    from toolkit.geometry import CollisionSet, KinematicTree
 
 ROBOT_JOINT_NAMES: tuple[str, ...] = (
     "shoulder_pan_joint",
@@ -319,16 +317,14 @@ class CoupledModel:
     @cached_property
     def tree(self) -> KinematicTree:
         """The kinematic tree every geometry backend walks (extracted once)."""
-        from toolkit.geometry.tree import KinematicTree
-
-        return KinematicTree.from_model(self)
+        return KinematicTree.from_pinocchio(self.model, self._q_index, self.x_lower, self.x_upper)
 
     @cached_property
     def collision_set(self) -> CollisionSet:
         """The collision bodies and pairs every geometry backend measures (extracted once)."""
-        from toolkit.geometry.collision_set import CollisionSet
-
-        return CollisionSet.from_model(self)
+        return CollisionSet.from_geometry(
+            self.geom_model, self.owners, self.moving_links, self.pairs
+        )
 
     @property
     def moving_links(self) -> tuple[str, ...]:

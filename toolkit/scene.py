@@ -13,21 +13,14 @@ import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
 from toolkit.errors import SceneError, UnknownNameError
-from toolkit.execution_spec import (
-    READERS,
-    SECTIONS,
-    DisturbanceSpec,
-    ExecutionSpec,
-    PhysicsSpec,
-    TimingSpec,
-)
+from toolkit.execution_spec import SPECS, DisturbanceSpec, ExecutionSpec, PhysicsSpec, TimingSpec
 from toolkit.file_kind import HEAD_BYTES, file_kind
+from toolkit.table import Table, read_fields
 
 HUMAN_JOINTS: tuple[str, ...] = (
     "shoulder_flexion",
@@ -193,102 +186,26 @@ class Scene:
                 return o
         raise SceneError(f"no obstacle named {name!r}", key="obstacles", source=self.source)
 
-
-class _Table:
-    """A strict view of one TOML table: every key must be read, units and ranges are checked."""
-
-    def __init__(self, data: Any, path: str, source: str) -> None:
-        if not isinstance(data, dict):
-            raise SceneError("expected a table", key=path, source=source)
-        self._data = dict(data)
-        self._path = path
-        self._source = source
-        self._read: set[str] = set()
-
-    def _key(self, key: str) -> str:
-        return f"{self._path}.{key}" if self._path else key
-
-    def error(self, key: str, message: str) -> SceneError:
-        return SceneError(message, key=self._key(key), source=self._source)
-
-    def has(self, key: str) -> bool:
-        return key in self._data
-
-    def raw(self, key: str, default: Any = ...) -> Any:
-        if key not in self._data:
-            if default is ...:
-                stem = key.rsplit("_", 1)[0]
-                near = [
-                    k for k in self._data if k.rsplit("_", 1)[0] == stem and k not in self._expected
-                ]
-                if near:  # the key is there under another unit suffix: report that key
-                    raise self.error(near[0], f"unknown key (wrong unit? this table takes {key!r})")
-                raise self.error(key, "missing required key")
-            return default
-        self._read.add(key)
-        return self._data[key]
-
-    def table(self, key: str) -> _Table:
-        return _Table(self.raw(key), self._key(key), self._source)
-
-    def string(self, key: str, choices: tuple[str, ...] | None = None, default: Any = ...) -> str:
-        value = self.raw(key, default)
-        if not isinstance(value, str):
-            raise self.error(key, f"expected a string, got {value!r}")
-        if choices is not None and value not in choices:
-            raise self.error(key, f"{value!r} is not one of {', '.join(choices)}")
-        return value
-
-    def number(
-        self, key: str, lo: float = -math.inf, hi: float = math.inf, default: Any = ...
-    ) -> float:
-        value = self.raw(key, default)
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise self.error(key, f"expected a number, got {value!r}")
-        value = float(value)
-        if not math.isfinite(value) or not lo <= value <= hi:
-            raise self.error(key, f"{value!r} is outside [{lo}, {hi}]")
-        return value
-
-    def vector(
-        self, key: str, n: int, lo: float = -math.inf, hi: float = math.inf
-    ) -> tuple[float, ...]:
-        value = self.raw(key)
-        if not isinstance(value, list) or len(value) != n:
-            raise self.error(key, f"expected a list of {n} numbers, got {value!r}")
-        out = []
-        for v in value:
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise self.error(key, f"expected numbers, got {v!r}")
-            if not lo <= v <= hi:
-                raise self.error(key, f"{v!r} is outside [{lo}, {hi}]")
-            out.append(float(v))
-        return tuple(out)
-
-    def done(self) -> None:
-        """Reject every key that was not read, with a hint when only the unit suffix is wrong."""
-        for key in self._data:
-            if key in self._read:
-                continue
-            stem = key.rsplit("_", 1)[0]
-            near = [k for k in self._expected if k.rsplit("_", 1)[0] == stem and k != key]
-            hint = f" (wrong unit? this table takes {near[0]!r})" if near else ""
-            raise self.error(key, f"unknown key{hint}")
-
-    def expect(self, *keys: str) -> _Table:
-        self._expected = keys
-        return self
-
-    _expected: tuple[str, ...] = ()
+    def require(self, *sections: str) -> None:
+        """Raise `SceneError` naming the first of ``sections`` (``timing``, ``physics``,
+        ``disturbances``, ``execution``) this scene does not have."""
+        for name in sections:
+            if getattr(self, name) is None:
+                raise SceneError(
+                    f"missing table [{name}]: this scene cannot be executed without it "
+                    "(see urdf/scenes/supine.toml)",
+                    key=name,
+                    source=self.source,
+                )
 
 
-def _pose(t: _Table, xyz_key: str, rpy_key: str) -> Pose:
+def _pose(t: Table, xyz_key: str, rpy_key: str) -> Pose:
     xyz = t.vector(xyz_key, 3, -10.0, 10.0)
     rpy = t.vector(rpy_key, 3, -360.0, 360.0)
     return Pose(xyz, tuple(math.radians(v) for v in rpy))  # type: ignore[arg-type]
 
 
-def _read_robot(t: _Table) -> RobotSpec:
+def _read_robot(t: Table) -> RobotSpec:
     t.expect(
         "urdf",
         "srdf",
@@ -310,7 +227,7 @@ def _read_robot(t: _Table) -> RobotSpec:
     return spec
 
 
-def _read_human(t: _Table) -> HumanSpec:
+def _read_human(t: Table) -> HumanSpec:
     t.expect(
         "side",
         "shoulder_xyz_m",
@@ -376,7 +293,7 @@ def _read_human(t: _Table) -> HumanSpec:
     )
 
 
-def _read_obstacle(t: _Table) -> Obstacle:
+def _read_obstacle(t: Table) -> Obstacle:
     t.expect("name", "kind", "shape", "size_m", "radius_m", "length_m", "xyz_m", "rpy_deg")
     name = t.string("name")
     kind = t.string("kind", OBSTACLE_KINDS)
@@ -394,7 +311,7 @@ def _read_obstacle(t: _Table) -> Obstacle:
     return Obstacle(name, kind, shape, size, radius, length, pose)  # type: ignore[arg-type]
 
 
-def _read_tolerances(t: _Table) -> Tolerances:
+def _read_tolerances(t: Table) -> Tolerances:
     t.expect(
         "contact_pos_m", "contact_rot_rad", "goal_clearance_m", "max_step_rad", "collision_margin_m"
     )
@@ -415,8 +332,8 @@ def parse_scene(text: str, source: str = "<string>") -> Scene:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"not valid TOML: {exc}", source=source) from exc
-    root = _Table(data, "", source).expect(
-        "name", "description", "robot", "human", "grasp", "obstacles", "tolerances", *SECTIONS
+    root = Table(data, "", source).expect(
+        "name", "description", "robot", "human", "grasp", "obstacles", "tolerances", *SPECS
     )
     name = root.string("name")
     description = root.string("description", default="")
@@ -434,13 +351,13 @@ def parse_scene(text: str, source: str = "<string>") -> Scene:
             "expected an array of tables [[obstacles]]", key="obstacles", source=source
         )
     obstacles = tuple(
-        _read_obstacle(_Table(o, f"obstacles[{i}]", source)) for i, o in enumerate(raw_obstacles)
+        _read_obstacle(Table(o, f"obstacles[{i}]", source)) for i, o in enumerate(raw_obstacles)
     )
     names = [o.name for o in obstacles]
     if len(set(names)) != len(names):
         raise SceneError(f"obstacle names are not unique: {names}", key="obstacles", source=source)
     tolerances = _read_tolerances(root.table("tolerances"))
-    optional = {k: READERS[k](root.table(k)) for k in SECTIONS if root.has(k)}
+    optional = {k: read_fields(root.table(k), spec) for k, spec in SPECS.items() if root.has(k)}
     root.done()
     return Scene(name, description, robot, human, grasp, obstacles, tolerances, source, **optional)
 

@@ -19,7 +19,6 @@ import weakref
 from dataclasses import dataclass, field
 
 from toolkit import CoupledSystem
-from toolkit.execution_spec import require
 from toolkit.physics import PhysicsModel, build_physics_model
 
 _GRASP_RESOLUTION_M = 1e-5  # grasp distances are rounded to this in the context cache [m]
@@ -54,7 +53,7 @@ class ExecutionContext:
         Raises:
             SceneError: a table the execution needs is missing.
         """
-        require(system.scene, "timing", "physics", "disturbances", "execution")
+        system.scene.require("timing", "physics", "disturbances", "execution")
         physics = build_physics_model(system.scene, system.model.tree)
         return cls._with(system, physics)
 

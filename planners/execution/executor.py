@@ -510,6 +510,7 @@ def execute(
     seed: int = 0,
     disturbance: str | None = None,
     disturbance_scale: float = 1.0,
+    space: str | None = None,
     projector: str = "analytic",
     time_limit_s: float | None = None,
     options: PlannerOptions | None = None,
@@ -526,8 +527,8 @@ def execute(
         start, goal: States (10,) [rad] as `planners.plan` takes them (arm goal mode). A start
             off the manifold by more than the contact tolerance is refused
             (`toolkit.OffManifoldError`) unless ``project_start``.
-        planner, projector, time_limit_s, options, checker: Passed to every `plan` call (the
-            time limit per plan).
+        planner, space, projector, time_limit_s, options, checker: Passed to every `plan` call
+            (the time limit per plan).
         seed: Seeds the first plan (replan k uses ``seed + k``) and the disturbance.
         disturbance: A `toolkit.physics.DISTURBANCES` name or several joined by ``+`` (default:
             `toolkit.physics.DEFAULT_DISTURBANCE`); ``disturbance_scale`` multiplies its
@@ -567,6 +568,7 @@ def execute(
                     x,
                     goal,
                     planner=planner,
+                    space=space,
                     projector=projector,
                     time_limit_s=time_limit_s,
                     seed=seed + k,

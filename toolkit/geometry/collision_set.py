@@ -12,14 +12,12 @@ from __future__ import annotations
 
 import hashlib
 import math
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Any
 
 import coal
 import numpy as np
-
-if TYPE_CHECKING:
-    from toolkit.model import CoupledModel
 
 MAX_PIECES = 3  # bounding capsules per robot mesh at most
 MESH_POINTS = 128  # surface points kept per robot mesh (and box)
@@ -279,16 +277,25 @@ class CollisionSet:
     pairs: tuple[PairSpec, ...]
 
     @classmethod
-    def from_model(
-        cls, model: CoupledModel, mesh_points: int = MESH_POINTS, spacing_m: float = SPACING_M
+    def from_geometry(
+        cls,
+        geom_model: Any,
+        owners: Mapping[int, str],
+        moving_links: Iterable[str],
+        pairs: Iterable[Any],
+        mesh_points: int = MESH_POINTS,
+        spacing_m: float = SPACING_M,
     ) -> CollisionSet:
-        """The collision set of ``model`` (`CoupledModel.collision_set` caches the default)."""
+        """The collision set of the Pinocchio geometry model ``geom_model``: ``owners`` names
+        each geometry's body, ``moving_links`` the bodies that move with the state (the others
+        are obstacles), ``pairs`` the checked pairs (``.first``, ``.second``: owner names)
+        (`toolkit.CoupledModel.collision_set` caches the default)."""
         if mesh_points < 1 or not spacing_m > 0:
             raise ValueError("mesh_points must be >= 1 and spacing_m positive")
-        moving = set(model.moving_links)
+        moving = set(moving_links)
         bodies = []
-        for gid, obj in enumerate(model.geom_model.geometryObjects):
-            name = model.owners[gid]
+        for gid, obj in enumerate(geom_model.geometryObjects):
+            name = owners[gid]
             if name in (b.name for b in bodies):
                 raise NotImplementedError(f"{name} has several geometries")
             if name not in moving and obj.parentJoint != 0:
@@ -296,7 +303,7 @@ class CollisionSet:
             bodies.append(_body(obj, name, name not in moving, mesh_points, spacing_m))
         bodies = tuple(bodies)
         index = {b.name: k for k, b in enumerate(bodies)}
-        pairs = tuple(_pair_kind(bodies, index[p.first], index[p.second]) for p in model.pairs)
+        pairs = tuple(_pair_kind(bodies, index[p.first], index[p.second]) for p in pairs)
         return cls(bodies, pairs)
 
     def names(self, pair: PairSpec) -> tuple[str, str]:

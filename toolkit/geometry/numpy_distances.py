@@ -36,7 +36,7 @@ from toolkit.geometry.ops import NUMPY
 from toolkit.geometry.primitives import segment_distance, signed_distance
 
 if TYPE_CHECKING:
-    from toolkit.model import CoupledModel
+    from toolkit.geometry.described import Described
 
 WITNESS_POINTS = 12  # points per body in `witness_distance`
 Poses = dict[int, tuple[np.ndarray, np.ndarray]]  # joint id -> (R (N, 3, 3), p (N, 3)) [m]
@@ -108,8 +108,9 @@ class NumpyDistances:
         self._build_witnesses()
 
     @classmethod
-    def from_model(cls, model: CoupledModel) -> NumpyDistances:
-        """The distances of a `CoupledModel`'s collision set, over its batched kinematics."""
+    def from_model(cls, model: Described) -> NumpyDistances:
+        """The distances of a model's collision set (`toolkit.CoupledModel`), over its batched
+        kinematics."""
         kinds = {o.name: o.kind for o in model.scene.obstacles}
         return cls(model.collision_set, NumpyKinematics(model.tree), kinds)
 

@@ -51,7 +51,7 @@ from toolkit.errors import ArgumentError
 if TYPE_CHECKING:
     from collections.abc import Callable
 
-    from toolkit.model import CoupledModel
+    from toolkit.geometry.described import Described
 
 TWO_PI = 2.0 * math.pi
 NODES = 3000  # grid nodes of a table, about
@@ -125,7 +125,7 @@ class PairTable:
         return out + self.distance_m[index[0], index[1]]
 
 
-def _chain(model: CoupledModel, joint_a: int, joint_b: int) -> tuple[int, int, int] | None:
+def _chain(model: Described, joint_a: int, joint_b: int) -> tuple[int, int, int] | None:
     """(i, k, j) when one joint is the other's grandparent (``i`` the ancestor), else None."""
     tree = model.tree
     for i, j in ((joint_a, joint_b), (joint_b, joint_a)):
@@ -134,7 +134,7 @@ def _chain(model: CoupledModel, joint_a: int, joint_b: int) -> tuple[int, int, i
     return None
 
 
-def two_joint_pair(model: CoupledModel, pair: int) -> bool:
+def two_joint_pair(model: Described, pair: int) -> bool:
     """Whether pair ``pair``'s bodies are two joints apart on one chain (their distance then
     depends on two angles only: `tabulate` can hold it)."""
     cs = model.collision_set
@@ -142,14 +142,14 @@ def two_joint_pair(model: CoupledModel, pair: int) -> bool:
     return _chain(model, a.joint, b.joint) is not None
 
 
-def tabulable(model: CoupledModel, pair: int) -> bool:
+def tabulable(model: Described, pair: int) -> bool:
     """Whether pair ``pair`` is two meshes two joints apart (so a `PairTable` can bound it)."""
     cs = model.collision_set
     a, b = (cs.bodies[k] for k in (cs.pairs[pair].first, cs.pairs[pair].second))
     return a.shape == b.shape == "mesh" and two_joint_pair(model, pair)
 
 
-def _relative(model: CoupledModel, pair: int) -> tuple[Any, ...]:
+def _relative(model: Described, pair: int) -> tuple[Any, ...]:
     """What `_tabulate` needs of a `two_joint_pair`: the coal geometries of body A (on the
     ancestor joint ``i``) and B, and in A's frame ``k``'s joint placement (angles zero), ``j``'s
     in ``k``'s and B's in ``j``'s, and the two joint axes."""
@@ -164,7 +164,7 @@ def _relative(model: CoupledModel, pair: int) -> tuple[Any, ...]:
     return objs[ga].geometry, objs[gb].geometry, Ak, Jj, PB, tree.axes[k - 1], tree.axes[j - 1]
 
 
-def table_columns(model: CoupledModel, pair: int) -> tuple[int, int]:
+def table_columns(model: Described, pair: int) -> tuple[int, int]:
     """State columns of the two angles a `tabulable` pair's distance depends on."""
     cs = model.collision_set
     _, k, j = _chain(
@@ -194,7 +194,7 @@ def _levers(
     )
 
 
-def build_pair_table(model: CoupledModel, pair: int, nodes: int = NODES) -> PairTable:
+def build_pair_table(model: Described, pair: int, nodes: int = NODES) -> PairTable:
     """The table of pair ``pair`` (a `tabulable` one) on about ``nodes`` grid nodes (at least 8
     per angle), from the process's or the disk's cache if there (see the module docstring)."""
     if not tabulable(model, pair):
@@ -288,7 +288,7 @@ def _tabulate(
     return table
 
 
-def tabulate(model: CoupledModel, pair: int, angles_rad: np.ndarray) -> np.ndarray:
+def tabulate(model: Described, pair: int, angles_rad: np.ndarray) -> np.ndarray:
     """Coal's distance [m] of a `two_joint_pair` on the grid ``angles_rad`` (G,) x ``angles_rad``
     of its two angles (the order of `table_columns`): table[a, b] at ``q_k = angles_rad[a]``,
     ``q_j = angles_rad[b]`` (any other angle leaves it unchanged)."""

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pinocchio as pin
@@ -18,7 +18,6 @@ import pinocchio as pin
 if TYPE_CHECKING:
     from collections.abc import Mapping
 
-    from toolkit.model import CoupledModel
 
 _REVOLUTE_AXES = {
     "JointModelRX": (1.0, 0.0, 0.0),
@@ -76,10 +75,12 @@ class KinematicTree:
     x_upper: np.ndarray
 
     @classmethod
-    def from_model(cls, model: CoupledModel) -> KinematicTree:
-        """The tree of a `CoupledModel` (`CoupledModel.tree` caches it)."""
-        pm = model.model
-        column_of_idx_q = {int(idx): k for k, idx in enumerate(model.q_index)}
+    def from_pinocchio(
+        cls, pm: Any, q_index: np.ndarray, x_lower: np.ndarray, x_upper: np.ndarray
+    ) -> KinematicTree:
+        """The tree of the Pinocchio model ``pm`` whose configuration entry ``q_index[k]`` is
+        state column ``k``, with the state's limits (`toolkit.CoupledModel.tree` caches it)."""
+        column_of_idx_q = {int(idx): k for k, idx in enumerate(q_index)}
         joints = range(1, pm.njoints)
         for j in joints:
             if pm.joints[j].nq != 1:
@@ -91,8 +92,8 @@ class KinematicTree:
             placements=_frozen([pm.jointPlacements[j].homogeneous for j in joints]),
             axes=_frozen([joint_axis(pm.joints[j]) for j in joints]),
             frames=MappingProxyType({}),
-            x_lower=_frozen(model.x_lower),
-            x_upper=_frozen(model.x_upper),
+            x_lower=_frozen(x_lower),
+            x_upper=_frozen(x_upper),
         )
         frames = {
             f.name: FrameSpec(

@@ -27,7 +27,6 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from toolkit.execution_spec import require
 from toolkit.geometry.tree import KinematicTree
 from toolkit.human_arm import GRASP_HUMAN_FRAME
 from toolkit.model import GRASP_ROBOT_FRAME, JOINT_NAMES, system_urdf
@@ -89,7 +88,7 @@ def build_physics_model(scene: Scene, tree: KinematicTree) -> PhysicsModel:
     Raises:
         SceneError: the scene has no ``[physics]`` table.
     """
-    require(scene, "physics")
+    scene.require("physics")
     p = scene.physics
     spec = mujoco.MjSpec.from_string(_urdf_for_mujoco(scene))
     spec.option.timestep = p.timestep_s

@@ -1,0 +1,297 @@
+"""Planning benchmark: success, initial planning time and projection statistics per variant.
+
+    python -m eval.bench.plan --scene supine --trials 50
+    python -m eval.bench.plan --scene all --trials 10 --variants all --json bench.json
+    python -m eval.bench.plan --scene all --trials 50 --edge-check both
+    python -m eval.bench.plan --scene SCENE.toml --trials 50 --lattice both
+
+Each trial plans from the scene's rest pose to a goal drawn by `planners.sample_goal` with the
+trial's own seed, so every variant sees the same queries. Projection statistics come from random
+samples drawn the way each projector is used: the paper's sampler (uniform robot angles, the arm at
+rest) for ``handshake`` and ``dls``, uniform arm angles for ``analytic``. ``--edge-check both`` runs
+every crrtc variant with each of `planners.crrtc.EDGE_CHECKS` (one-state or batched chart edge
+checks), one after the other in this process, on the same queries; ``--lattice both`` likewise
+runs them with and without the lattice stage of chart steering (`planners.lattice`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from tqdm import tqdm
+
+from eval.output import check_output_path, write_atomic
+from planners import CRRTConnectOptions, plan, sample_goal
+from planners.crrtc import EDGE_CHECKS
+from toolkit import PROJECTOR_NAMES, CoupledSystem
+from toolkit.batched_validity import batched_validity
+from toolkit.errors import ToolkitError
+from toolkit.projectors.base import FAILURE_REASONS
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One planner configuration."""
+
+    planner: str
+    space: str
+    projector: str
+    sampler: str = "human"
+    edge_check: str = "single"
+    lattice: bool = True  # crrtc's lattice stage (chart steering only)
+
+    @property
+    def label(self) -> str:
+        extra = "" if self.sampler == "human" else f"/{self.sampler}-sampler"
+        extra += "" if self.edge_check == "single" else f"/{self.edge_check}-edges"
+        extra += "" if self.lattice or self.space != "chart" else "/no-lattice"
+        return f"{self.planner}/{self.space}/{self.projector}{extra}"
+
+
+DEFAULT_VARIANTS = (Variant("crrtc", "chart", "analytic"),)
+ALL_VARIANTS = (
+    Variant("crrtc", "chart", "analytic"),
+    Variant("crrtc", "chart", "analytic", sampler="robot"),
+    Variant("crrtc", "joint", "handshake", sampler="robot"),
+    Variant("crrtc", "joint", "dls", sampler="robot"),
+    Variant("RRTConnect", "atlas", "dls"),
+    Variant("RRTConnect", "tangent_bundle", "dls"),
+    Variant("RRTConnect", "projected", "dls"),
+    Variant("RRT", "projected", "dls"),
+)
+
+
+def projection_stats(system: CoupledSystem, name: str, samples: int, seed: int) -> dict:
+    """Success rates, failures by reason and median time of one projector on random samples.
+
+    ``valid + state_invalid + not_converged + unreachable + robot_limits == samples``: a
+    projection either succeeds and passes (``valid``) or fails the validity test
+    (``state_invalid``), or fails for one of `toolkit.projectors.base.FAILURE_REASONS`.
+    """
+    rng = np.random.default_rng(seed)
+    m = system.model
+    rest = system.rest_state()
+    projector = system.projector(name)
+    times = []
+    counts = dict.fromkeys(("valid", "state_invalid", *FAILURE_REASONS), 0)
+    for _ in range(samples):
+        x = rest.copy()
+        if name == "analytic":
+            x[6:] = rng.uniform(m.x_lower[6:], m.x_upper[6:])
+        else:
+            x[:6] = rng.uniform(m.x_lower[:6], m.x_upper[:6])
+        t = time.perf_counter()
+        r = projector.project(x)
+        times.append(time.perf_counter() - t)
+        if not r.success:
+            counts[r.reason] += 1
+        else:
+            counts["valid" if system.validity.is_valid(r.x) else "state_invalid"] += 1
+    return {
+        "projector": name,
+        "samples": samples,
+        "converged_rate": (counts["valid"] + counts["state_invalid"]) / samples,
+        "valid_rate": counts["valid"] / samples,
+        **counts,
+        "median_time_us": float(np.median(times) * 1e6),
+    }
+
+
+def run_variant(
+    system: CoupledSystem,
+    variant: Variant,
+    trials: int,
+    time_limit_s: float,
+    goal_seed: int,
+    progress: bool,
+    max_failures: int | None = None,
+    seed_offset: int = 0,
+) -> dict:
+    """Plan ``trials`` queries with one variant; return its summary row.
+
+    Trial ``i`` plans to goal seed ``goal_seed + i`` with planner seed ``seed_offset + i``; the
+    row's ``unsolved_queries`` lists the ``i`` of the unsolved ones. With ``max_failures``, stop
+    after that many unsolved queries plus one; ``trials`` in the row is then the number of
+    queries planned.
+    """
+    start = system.rest_state()
+    times, ok, calls, succ, pos, rot, unsolved = [], 0, 0, 0, [], [], []
+    options = (
+        CRRTConnectOptions(
+            sampler=variant.sampler,
+            edge_check=variant.edge_check,
+            lattice_after_iterations=(
+                CRRTConnectOptions.lattice_after_iterations if variant.lattice else None
+            ),
+        )
+        if variant.planner == "crrtc"
+        else None
+    )
+    for i in tqdm(
+        range(trials),
+        desc=f"{system.scene.name} {variant.label}",
+        disable=not progress,
+        file=sys.stderr,
+        leave=False,
+    ):
+        goal = sample_goal(system, np.random.default_rng(goal_seed + i))
+        r = plan(
+            system,
+            start,
+            goal,
+            planner=variant.planner,
+            space=variant.space,
+            projector=variant.projector,
+            time_limit_s=time_limit_s,
+            seed=seed_offset + i,
+            options=options,
+        )
+        times.append(r.planning_time_s)
+        ok += r.success
+        if not r.success:
+            unsolved.append(i)
+        calls += r.projection_calls
+        succ += r.projection_successes
+        if r.success:
+            pos.append(r.max_contact_pos_error_m)
+            rot.append(r.max_contact_rot_error_rad)
+        if max_failures is not None and len(times) - ok > max_failures:
+            break
+    return {
+        "scene": system.scene.name,
+        "variant": variant.label,
+        "trials": len(times),
+        "success": ok,
+        "median_time_s": float(np.median(times)),
+        "p95_time_s": float(np.percentile(times, 95)),
+        "mean_time_s": float(np.mean(times)),
+        "planner_projection_success_rate": succ / calls if calls else float("nan"),
+        "max_contact_pos_error_m": float(max(pos)) if pos else float("nan"),
+        "max_contact_rot_error_rad": float(max(rot)) if rot else float("nan"),
+        "unsolved_queries": unsolved,
+        "times_s": times,  # per trial, in order
+    }
+
+
+def format_table(rows: list[dict], proj: list[dict]) -> str:
+    """The benchmark as two plain-text tables."""
+    head = (
+        f"{'scene':7} {'variant':44} {'success':>9} {'median s':>9} {'p95 s':>8} "
+        f"{'proj ok':>8} {'max pos m':>10} {'max rot rad':>11}"
+    )
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(
+            f"{r['scene']:7} {r['variant']:44} {r['success']:>4}/{r['trials']:<4} "
+            f"{r['median_time_s']:9.3f} {r['p95_time_s']:8.3f} "
+            f"{r['planner_projection_success_rate']:8.3f} {r['max_contact_pos_error_m']:10.1e} "
+            f"{r['max_contact_rot_error_rad']:11.1e}"
+        )
+    for r in rows:
+        if r.get("unsolved_queries"):
+            lines.append(
+                f"unsolved ({r['scene']} {r['variant']}): trials {r['unsolved_queries']} "
+                "(trial i: goal seed --goal-seed + i)"
+            )
+    lines.append("")
+    head2 = (
+        f"{'scene':7} {'projector':10} {'samples':>8} {'converged':>10} {'valid':>7} "
+        f"{'median us':>10}"
+    )
+    lines += [head2, "-" * len(head2)]
+    for p in proj:
+        lines.append(
+            f"{p['scene']:7} {p['projector']:10} {p['samples']:8d} "
+            f"{p['converged_rate']:10.3f} {p['valid_rate']:7.3f} "
+            f"{p['median_time_us']:10.1f}"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", default="all", help="supine, seated, a TOML path, or all")
+    ap.add_argument("--trials", type=int, default=50)
+    ap.add_argument("--variants", choices=("default", "all"), default="default")
+    ap.add_argument("--time-limit", type=float, default=10.0, help="per query [s]")
+    ap.add_argument("--goal-seed", type=int, default=1000, help="goal i uses seed goal_seed + i")
+    ap.add_argument(
+        "--seed-offset", type=int, default=0, help="trial i plans with planner seed offset + i"
+    )
+    ap.add_argument("--projection-samples", type=int, default=1000)
+    ap.add_argument("--json", help="also write the results to this JSON file")
+    ap.add_argument(
+        "--edge-check",
+        choices=(*EDGE_CHECKS, "both"),
+        default="single",
+        help="crrtc's chart edge checks: one-state, batched, or both (every crrtc variant twice)",
+    )
+    ap.add_argument(
+        "--lattice",
+        choices=("on", "off", "both"),
+        default="on",
+        help="crrtc's lattice stage for chart steering (planners.lattice): on (default), off, or "
+        "both (every chart variant twice)",
+    )
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+    if args.trials < 1:
+        ap.error("--trials must be at least 1")
+    if args.json:
+        try:
+            check_output_path(args.json, "--json")
+        except ToolkitError as exc:
+            ap.error(str(exc))
+    scenes = ["supine", "seated"] if args.scene == "all" else [args.scene]
+    variants = DEFAULT_VARIANTS if args.variants == "default" else ALL_VARIANTS
+    checks = EDGE_CHECKS if args.edge_check == "both" else (args.edge_check,)
+    variants = tuple(
+        dataclasses.replace(v, edge_check=c) if v.planner == "crrtc" else v
+        for v in variants
+        for c in (checks if v.planner == "crrtc" else checks[:1])
+    )
+    lattices = {"on": (True,), "off": (False,), "both": (True, False)}[args.lattice]
+    variants = tuple(
+        dataclasses.replace(v, lattice=on)
+        for v in variants
+        for on in (lattices if v.space == "chart" else (True,))
+    )
+    rows, proj = [], []
+    for name in scenes:
+        system = CoupledSystem(name)
+        if "batched" in checks:  # built (or loaded) before the clock runs, as in a long session
+            batched_validity(system)
+        for v in variants:
+            rows.append(
+                run_variant(
+                    system,
+                    v,
+                    args.trials,
+                    args.time_limit,
+                    args.goal_seed,
+                    not args.no_progress,
+                    seed_offset=args.seed_offset,
+                )
+            )
+        for p in PROJECTOR_NAMES:
+            proj.append(
+                {
+                    "scene": system.scene.name,
+                    **projection_stats(system, p, args.projection_samples, args.goal_seed),
+                }
+            )
+    print(format_table(rows, proj))
+    if args.json:
+        out = {"plans": rows, "projections": proj, "args": vars(args)}
+        write_atomic(args.json, json.dumps(out, indent=2), "--json")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

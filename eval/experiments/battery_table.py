@@ -1,0 +1,106 @@
+"""The battery's summary: one row per (scene, condition), from the executed trials' records."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from eval.experiments.tables import groups
+
+
+def _median(values: list[float]) -> float | None:
+    v = [x for x in values if x is not None and np.isfinite(x)]
+    return float(np.median(v)) if v else None
+
+
+def battery_rows(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per scene and condition: counts, extremes and medians (see `eval.experiments.execute_50`)."""
+    undisturbed = {
+        (r["scene"], r["seed"]): r["executed_time_s"]
+        for r in records
+        if r.get("condition") == "none" and r["task_success"]
+    }
+    rows = []
+    for (scene, condition), rs in groups(records, "scene", "condition").items():
+        ok = [r for r in rs if r["task_success"]]
+        ratios = [
+            r["executed_time_s"] / undisturbed[(scene, r["seed"])]
+            for r in ok
+            if (scene, r["seed"]) in undisturbed
+        ]
+        latencies = [v for r in rs for v in r["replan_latencies_s"]]
+        initial = _median([r["initial_planning_time_s"] for r in rs])
+        limit_q = [r for r in rs if "held above" in (r["reason"] or "")]
+        limit_t = [r for r in rs if "transient grasp force" in (r["reason"] or "")]
+        slips = [
+            abs(r["slip_estimated_m"] - r["slip_simulated_m"])
+            for r in rs
+            if r["slip_simulated_m"] > 0
+        ]
+        rows.append(
+            {
+                "scene": scene,
+                "condition": condition,
+                "trials": len(rs),
+                "success": len(ok),
+                "person_resisting": sum(r["outcome"] == "person resisting" for r in rs),
+                "quasi_static_violations": len(limit_q),
+                "transient_violations": len(limit_t),
+                "peak_force_n": max(r["peak_grasp_force_n"] for r in rs),
+                "peak_quasi_static_force_n": max(r["quasi_static_force_n"] for r in rs),
+                "max_rom_overshoot_rad": max(r["max_rom_overshoot_rad"] for r in rs),
+                "rom_overshoot_tasks": sum("outside its range" in (r["reason"] or "") for r in rs),
+                **{
+                    k: float(np.mean([r[k] for r in rs]))
+                    for k in ("slowdowns", "holds", "yields", "repairs", "replans", "regrasps")
+                },
+                "max_slip_error_m": max(slips) if slips else None,
+                "max_slip_m": max((r["slip_simulated_m"] for r in rs), default=0.0),
+                "time_ratio_median": _median(ratios),
+                "latency_median_s": _median(latencies),
+                "initial_planning_median_s": initial,
+                "real_time_factor_median": _median([r["real_time_factor"] for r in rs]),
+                "failures": sorted({(r["reason"] or "")[:70] for r in rs if not r["task_success"]}),
+            }
+        )
+    return rows
+
+
+def _f(v: float | None, digits: int) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def battery_table(rows: list[dict[str, Any]], name: str) -> str:
+    """A Markdown table of `battery_rows`."""
+    head = (
+        "| scene | condition | success | person resisting | force > limit (q-s / transient) "
+        "| peak force N (transient / q-s) | ROM overshoot rad | slow / hold / yield / repair / "
+        "replan / re-grasp (mean) | slip error mm | time vs undisturbed | latency / initial plan "
+        "| real-time factor |"
+    )
+    lines = [f"Battery `{name}`, Constraint-RRTConnect.", "", head, "|" + "---|" * 12]
+    for r in rows:
+        acts = " / ".join(
+            f"{r[k]:.1f}"
+            for k in ("slowdowns", "holds", "yields", "repairs", "replans", "regrasps")
+        )
+        lat = (
+            f"{r['latency_median_s'] * 1e3:.0f} / {r['initial_planning_median_s'] * 1e3:.0f} ms"
+            if r["latency_median_s"] is not None and r["initial_planning_median_s"]
+            else "-"
+        )
+        slip = "-" if r["max_slip_error_m"] is None else f"{r['max_slip_error_m'] * 1e3:.2f}"
+        lines.append(
+            f"| {r['scene']} | {r['condition']} | {r['success']}/{r['trials']} "
+            f"| {r['person_resisting']} | {r['quasi_static_violations']} / "
+            f"{r['transient_violations']} | {r['peak_force_n']:.0f} / "
+            f"{r['peak_quasi_static_force_n']:.0f} | {r['max_rom_overshoot_rad']:.3f} | {acts} "
+            f"| {slip} | {_f(r['time_ratio_median'], 2)} | {lat} "
+            f"| {_f(r['real_time_factor_median'], 1)} |"
+        )
+    fails = [(r["scene"], r["condition"], r["failures"]) for r in rows if r["failures"]]
+    if fails:
+        lines += ["", "Failures by reason:"]
+        lines += [f"- {s}, {c}: " + "; ".join(f) for s, c, f in fails]
+    return "\n".join(lines)
