@@ -198,12 +198,9 @@ class ExecutionSpec:
             below this [m].
         force_slow_fraction: Above this fraction of ``physics.max_grasp_force_n`` the
             trajectory is slowed (time scaling).
-        force_yield_fraction: Above this fraction the robot yields (admittance).
+        force_yield_fraction: Above this fraction the robot yields (it floats).
         force_resume_fraction: Below this fraction, for ``yield_dwell_s``, it resumes.
         yield_dwell_s: How long the force must stay low before the robot resumes [s].
-        yield_admittance_m_s_n: Speed of the grasp point per newton of force while yielding,
-            above three quarters of the resume threshold (so that the force can fall below it)
-            [m/s/N].
         max_yield_s: Yielding longer than this in one episode ends the task as "person
             resisting" [s].
         regrasp_step_m: A gap along the forearm this much beyond the estimated slip moves the
@@ -227,7 +224,6 @@ class ExecutionSpec:
     force_yield_fraction: float = bounded(0.05, 1.0)
     force_resume_fraction: float = bounded(0.01, 1.0)
     yield_dwell_s: float = bounded(0.0, 10.0)
-    yield_admittance_m_s_n: float = bounded(1e-6, 1.0)
     max_yield_s: float = bounded(0.1, 3600.0)
     regrasp_step_m: float = bounded(1e-5, 1.0)
     max_replans: int = bounded(0, 1000, whole=True)

@@ -7,7 +7,7 @@ from typing import NamedTuple
 SLOW_DOWN = "slow down"  # the trajectory's time runs slower (force above the slow fraction)
 SPEED_RESTORED = "speed restored"  # back to full speed
 HOLD = "hold"  # the robot holds its measured position (a limit, a margin, while it plans)
-YIELD = "yield"  # admittance: the robot gives way to the arm (force near the limit)
+YIELD = "yield"  # the robot floats and gives way to the arm (force near the limit)
 RESUME = "resume"  # the force has fallen: back to tracking (after a repair onto the plan)
 REPAIR = "repair"  # the physical state reconnected to the plan by a certified segment
 REPLAN = "replan"  # a new plan from the repaired physical state

@@ -7,10 +7,11 @@ disturbance. Two loops watch it:
 - **Force limiting, at every physics step** (as a wrist force/torque loop runs): above the
   scene's ``force_slow_fraction`` of ``physics.max_grasp_force_n`` the trajectory's time runs
   slower (time scaling, down to a stop at ``force_yield_fraction``); above that the robot
-  **yields**: an admittance in which its reference moves with the force the arm exerts on it, at
-  ``yield_admittance_m_s_n`` per newton above ``force_resume_fraction`` of the limit. Once the
-  force has stayed below that for ``yield_dwell_s`` it **resumes** (a repair from where it was
-  pushed to); yielding longer than ``max_yield_s`` ends the task as "person resisting".
+  **yields**: it floats (`toolkit.physics.Simulation.step_floating`: gravity compensated, no
+  stiffness, its integral action cleared), so the person moves it. Once the force has stayed
+  below ``force_resume_fraction`` of the limit for ``yield_dwell_s`` it **resumes** (a repair
+  from where it was pushed to); yielding longer than ``max_yield_s`` ends the task as "person
+  resisting".
 - **The monitor, at ``execution.monitor_rate_hz``**: it reads the simulated state and checks it
   with our own test (range of motion, limits, collisions, the smallest clearance, the grasp gap)
   and acts: an arm joint pushed to within ``rom_guard_rad`` of its limit beyond where the plan
@@ -93,10 +94,6 @@ ROM_PUSH_RAD = 0.005  # an arm joint this much further out than the plan is bein
 SLIP_RESOLUTION_M = 1e-4  # slip estimates are rounded to this (one planning model each) [m]
 SLIP_REPLAN_M = 2e-3  # the plan is repaired onto the estimated grasp once it is this far [m]
 GIMBAL_RAD = 0.2  # abduction this near 90 deg: flexion and rotation are guarded as one rotation
-YIELD_FOLLOW_S = 0.05  # while yielding the reference leaks to the measured position this fast [s]
-YIELD_TARGET = 0.75  # the admittance gives way down to this share of the resume threshold
-FORCE_FILTER_S = 0.02  # time constant of the admittance's force filter [s]
-YIELD_LEVER_M = 0.2  # grasp-point metres per radian of arm joint, for the yield's speed cap
 RETRY_HOLD_S = 0.2  # after a failed repair the robot holds this long before trying again [s]
 MAX_REPAIR_ATTEMPTS = 40  # recoveries of one task, reconnections included
 
@@ -151,8 +148,8 @@ class _Task:
         self.scale = 1.0
         self.slowed = False
         self.q_hold = np.zeros(6)
-        self.q_ref = np.zeros(6)
         self.yield_start = 0.0
+        self.float_blocked = False  # yielding at a range-of-motion or clearance margin
         self.low_since: float | None = None
         self.slip_est = 0.0
         self.repairs = self.slowdowns = self.holds = self.yields = self.regrasps = 0
@@ -162,10 +159,8 @@ class _Task:
         self.plan_slip = 0.0  # the slip the followed trajectory's model assumes [m]
         self.slip_dq = np.zeros(6)  # the robot's target offset for the slip it does not [rad]
         self.force = 0.0  # the grasp force after the last step [N]
-        self.yield_cap_m_s = 0.0  # the admittance's speed limit this tick [m/s]
-        self.tau_filtered = np.zeros(6)  # the low-passed joint torques from the grasp [N m]
         self.last_x = np.zeros(10)  # the state the monitor read last
-        self.robot_speed = joint_limits(ctx.system)[0][:6]
+        self.robot_speed = joint_limits(ctx.system)[0][:6]  # the care speed limits [rad/s]
 
     # ---- bookkeeping
     def event(self, action: str, detail: str) -> None:
@@ -183,10 +178,8 @@ class _Task:
             self.mode = "yield"
             self.yields += 1
             self.yield_start = sim.time_s
+            self.float_blocked = False
             self.low_since = None
-            self.q_ref = sim.robot_position()
-            self.tau_filtered = sim.robot_external_torque_nm()
-            self.yield_cap_m_s = self._yield_cap(self.last_x)
             self.event(YIELD, f"grasp force {force:.0f} N > {spec.force_yield_fraction:.0%} limit")
         if self.mode == "track":
             lo, hi = spec.force_slow_fraction * L, spec.force_yield_fraction * L
@@ -203,40 +196,12 @@ class _Task:
             q, qd = self.traj.sample(self.t_traj)
             self.t_traj += self.scale * self.dt
             sim.step(q[:6] + self.slip_dq, qd[:6] * self.scale)
-        elif self.mode == "hold":
+        elif self.mode == "hold" or self.float_blocked:  # (yielding at a margin: it holds)
             sim.step(self.q_hold, np.zeros(6))
-        else:
-            qd = self._admittance(force)
-            # the reference moves with the push and leaks toward where the robot is: no spring
-            # builds up between them (an actuator that lags would make one oscillate)
-            follow = self.dt / (YIELD_FOLLOW_S + self.dt)
-            self.q_ref = self.q_ref + qd * self.dt
-            self.q_ref += follow * (sim.robot_position() - self.q_ref)
-            sim.step(self.q_ref, qd)
+        else:  # yield: the robot floats and the person moves it (`Simulation.step_floating`)
+            sim.step_floating(self.robot_speed)
         self.force = sim.grasp_force_n()
         self.rec.force(self.force)
-
-    def _admittance(self, force: float) -> np.ndarray:
-        """Robot joint speeds that give way to the arm's push [rad/s]."""
-        sim, spec = self.sim, self.spec
-        excess = force - YIELD_TARGET * spec.force_resume_fraction * self.limit_n
-        if excess <= 0.0:
-            return np.zeros(6)
-        # the measured joint torques, low-passed: the cuff is stiff, and an admittance on the raw
-        # signal chatters against it at the step rate
-        alpha = self.dt / (FORCE_FILTER_S + self.dt)
-        self.tau_filtered += alpha * (sim.robot_external_torque_nm() - self.tau_filtered)
-        J = sim.robot_jacobian()
-        wrench = np.linalg.lstsq(J.T, self.tau_filtered, rcond=1e-6)[0]
-        f = wrench[:3]
-        norm = float(np.linalg.norm(f))
-        if norm < 1e-9:
-            return np.zeros(6)
-        speed = min(spec.yield_admittance_m_s_n * excess, self.yield_cap_m_s)
-        twist = np.concatenate([speed * f / norm, np.zeros(3)])
-        qd = np.linalg.lstsq(J, twist, rcond=1e-3)[0]
-        worst = float(np.max(np.abs(qd) / self.robot_speed))
-        return qd / worst if worst > 1.0 else qd  # within the robot's care speed limits
 
     # ---- the monitor
     def run(self, first: PlanResult) -> str:
@@ -275,10 +240,13 @@ class _Task:
                 self.abort(f"person resisting: task time limit {spec.task_time_limit_s:g} s")
             self.abort(f"task time limit {spec.task_time_limit_s:g} s reached")
         if self.mode == "yield":
-            self.yield_cap_m_s = self._yield_cap(x)
             force = sim.grasp_force_n()
-            stuck = self.yield_cap_m_s == 0.0  # at a margin: giving way further is not allowed
-            low = spec.force_yield_fraction if stuck else spec.force_resume_fraction
+            if not self.float_blocked and self._at_margin(x):
+                # floating further would let the arm past its range or into a collision (a push
+                # on the robot itself moves it too): hold here, and resume below the yield level
+                self.float_blocked = True
+                self.q_hold = sim.robot_position()
+            low = spec.force_yield_fraction if self.float_blocked else spec.force_resume_fraction
             if force < low * self.limit_n:
                 self.low_since = t if self.low_since is None else self.low_since
                 if t - self.low_since >= spec.yield_dwell_s:
@@ -307,17 +275,21 @@ class _Task:
                 return "trajectory ended away from the goal"
         return ""
 
-    def _yield_cap(self, x: np.ndarray) -> float:
-        """How fast the robot may give way in the next tick [m/s]: never so fast that the
-        clearance or the arm's range of motion left beyond their guards is used up in half a
-        tick (the arm nearer the shoulder moves less than the grasp; `YIELD_LEVER_M` converts)."""
-        spec, m = self.spec, self.ctx.system.model
-        tick = self.steps_per_tick * self.dt
-        room_m = self.rec.last_clearance - spec.clearance_guard_m
+    def _at_margin(self, x: np.ndarray) -> bool:
+        """Whether, at the speed it moves, an arm joint will be within ``rom_guard_rad`` of its
+        range (or the shoulder past it) or the clearance below ``clearance_guard_m`` before the
+        monitor's next two ticks."""
+        spec, m, sim = self.spec, self.ctx.system.model, self.sim
+        ahead_s = 2.0 * self.steps_per_tick * self.dt
         arm = x[6:]
-        room_rad = float(np.min(np.minimum(arm - m.x_lower[6:], m.x_upper[6:] - arm)))
-        room_rad -= spec.rom_guard_rad
-        return max(0.0, min(room_m, room_rad * YIELD_LEVER_M) / (2.0 * tick))
+        room = np.minimum(arm - m.x_lower[6:], m.x_upper[6:] - arm)
+        arm_speed = float(np.abs(sim.velocity()[6:]).max())
+        grasp_speed = float(np.linalg.norm(sim.robot_jacobian()[:3] @ sim.robot_velocity()))
+        return bool(
+            room.min() < spec.rom_guard_rad + arm_speed * ahead_s
+            or sim.shoulder_range_error_rad > 0.5 * spec.rom_tolerance_rad
+            or self.rec.last_clearance < spec.clearance_guard_m + grasp_speed * ahead_s
+        )
 
     def _guard(self, x: np.ndarray, ref: np.ndarray) -> str:
         """A range-of-motion or clearance margin being crossed, in words, or ""."""

@@ -169,6 +169,22 @@ class Simulation:
         """The robot's measured joint angles (6,) [rad]."""
         return self.data.qpos[self._robot_qpos].copy()
 
+    def robot_velocity(self) -> np.ndarray:
+        """The robot's measured joint speeds (6,) [rad/s]."""
+        return self.data.qvel[self._robot_dofs].copy()
+
+    def step_floating(self, max_speed_rad_s: np.ndarray | None = None) -> None:
+        """One step with the robot floating: its PD targets are where it is and how it moves and
+        its integral action is cleared, so that it offers the arm nothing but its own
+        gravity-compensated inertia (a robot yielding to the person: force control with a zero
+        force target). A yield by admittance, moving the robot along the measured force at a
+        capped speed, kept hundreds of newtons on a person who pushes faster than the cap."""
+        self._error_integral[:] = 0.0
+        qd = self.robot_velocity()
+        if max_speed_rad_s is not None:  # faster than this is damped: a bump does not swing it
+            qd = np.clip(qd, -max_speed_rad_s, max_speed_rad_s)
+        self.step(self.robot_position(), qd)
+
     def grasp_force_n(self) -> float:
         """Magnitude of the weld's constraint force at the grasp [N] (after the last step)."""
         d = self.data
