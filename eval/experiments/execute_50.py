@@ -130,12 +130,6 @@ EXPERIMENT = Experiment(
     add_arguments,
     run,
 )
-main = main_of(EXPERIMENT)
-
-if __name__ == "__main__":
-    raise SystemExit(main())
-
-
 def run_battery(ctx: Context) -> Outcome:
     """Every condition of ``--battery`` on every scene, Constraint-RRTConnect."""
     from eval.experiments.battery_table import battery_rows, battery_table
@@ -169,3 +163,9 @@ def run_battery(ctx: Context) -> Outcome:
     records = ctx.map(run_trial, trials, desc=f"battery {battery.name}")
     rows = battery_rows(records)
     return Outcome(records, rows, battery_table(rows, battery.name))
+
+
+main = main_of(EXPERIMENT)
+
+if __name__ == "__main__":
+    raise SystemExit(main())
