@@ -116,3 +116,20 @@ def add_time_limits(
         parser.add_argument(
             "--mppi-time-limit", type=positive, help="MPPI's, per plan [s] (default 30)"
         )
+
+
+def check_checker_options(checker: str | None, threshold: str | float | None) -> None:
+    """``--threshold`` only with ``--checker``."""
+    if checker is None and threshold is not None:
+        raise ArgumentError("--threshold", "needs --checker CHECKPOINT")
+
+
+def learned_checker(checker: str | None, threshold: str | float | None, scene: str) -> Any:
+    """The learned checker ``--checker`` and ``--threshold`` name (the F1 threshold by default),
+    checked against ``scene``; None without ``--checker``."""
+    check_checker_options(checker, threshold)
+    if checker is None:
+        return None
+    from learn.checker import LearnedChecker
+
+    return LearnedChecker(checker, "f1" if threshold is None else threshold, scene=scene)

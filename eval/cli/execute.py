@@ -81,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.disturbance_scale) and args.disturbance_scale >= 0):
         raise ArgumentError("--disturbance-scale", f"must be >= 0, got {args.disturbance_scale}")
     disturbance_components(args.disturbance)
+    arg.check_checker_options(args.checker, args.threshold)
     for flag, path in (("-o", args.output), ("--view", args.view)):
         if path:
             check_output_path(path, flag)
@@ -107,14 +108,7 @@ def run(args: argparse.Namespace) -> int:
     spec = planner_spec(args.planner)
     if args.checker and not spec.uses_checker:
         raise ArgumentError("--checker", f"{spec.name} cannot use a learned checker")
-    if args.threshold is not None and not args.checker:
-        raise ArgumentError("--threshold", "needs --checker CHECKPOINT")
-    checker = None
-    if args.checker:
-        from learn.checker import LearnedChecker
-
-        threshold = "f1" if args.threshold is None else args.threshold
-        checker = LearnedChecker(args.checker, threshold, scene=system.scene.name)
+    checker = arg.learned_checker(args.checker, args.threshold, system.scene.name)
     result = execute(
         system,
         start,

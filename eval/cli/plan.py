@@ -199,8 +199,7 @@ def run(args: argparse.Namespace) -> int:
         raise ArgumentError("--goal-seed", "has no effect with --goal")
     if not args.checker and args.checker_mode not in (None, "off"):
         raise ArgumentError("--checker-mode", f"{args.checker_mode!r} needs --checker CHECKPOINT")
-    if not args.checker and args.threshold is not None:
-        raise ArgumentError("--threshold", "needs --checker CHECKPOINT")
+    arg.check_checker_options(args.checker, args.threshold)
     if args.checker and not spec.uses_checker:
         raise ArgumentError("--checker", f"{spec.name} cannot use a learned checker")
     options = spec.options(args.checker_mode or ("filter" if args.checker else "off"))
@@ -214,12 +213,7 @@ def run(args: argparse.Namespace) -> int:
         goal_seed = args.seed if args.goal_seed is None else args.goal_seed
         ref = system.model.check_state(start, "start")
         goal = sample_goal(system, np.random.default_rng(goal_seed), reference=ref)
-    checker = None
-    if args.checker:
-        from learn.checker import LearnedChecker
-
-        threshold = "f1" if args.threshold is None else args.threshold
-        checker = LearnedChecker(args.checker, threshold, scene=system.scene.name)
+    checker = arg.learned_checker(args.checker, args.threshold, system.scene.name)
     result = plan(
         system,
         start,

@@ -130,6 +130,8 @@ EXPERIMENT = Experiment(
     add_arguments,
     run,
 )
+
+
 def run_battery(ctx: Context) -> Outcome:
     """Every condition of ``--battery`` on every scene, Constraint-RRTConnect."""
     from eval.experiments.battery_table import battery_rows, battery_table
