@@ -82,7 +82,7 @@ def original_goal_filter(
     body and the furniture (`docs/paper.md`, "The goals are harder than the original's")."""
     m = system.model
     start, goal = m.check_state(start, "start"), m.check_state(goal, "goal")
-    projector = AnalyticProjector(m, system.constraint, system.ik)
+    projector = system.projector("analytic")
     q_R, chain = start[:6], [start[:6]]
     for q_H in (0.5 * (start[6:] + goal[6:]), goal[6:]):
         q_R, why = projector.robot_for_arm(q_H, q_R)

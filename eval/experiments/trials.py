@@ -84,6 +84,19 @@ PLANNER_LABELS: dict[str, PlannerLabel] = {
 }
 
 
+def planning_arguments(spec: PlannerLabel) -> dict[str, Any]:
+    """The arguments a row's label gives `planners.plan` and ``execute``: planner, space,
+    projector and the planner's options for its checker mode."""
+    from planners import planner_spec
+
+    return {
+        "planner": spec.planner,
+        "space": spec.space,
+        "projector": spec.projector,
+        "options": planner_spec(spec.planner).options(spec.checker_mode),
+    }
+
+
 def runnable() -> list[str]:
     """The planner labels a trial can run (the derived rows left out)."""
     return [k for k, v in PLANNER_LABELS.items() if not v.derived]
@@ -203,21 +216,17 @@ def _acceptance(stats: dict[str, Any]) -> float | None:
 def _plan_record(
     trial: Trial, spec: PlannerLabel, checker: Any, goal: np.ndarray
 ) -> dict[str, Any]:
-    from planners import plan, planner_spec
+    from planners import plan
 
     system = system_of(trial.scene)
-    options = planner_spec(spec.planner).options(spec.checker_mode)
     r = plan(
         system,
         system.rest_state(),
         goal,
-        planner=spec.planner,
-        space=spec.space,
-        projector=spec.projector,
         time_limit_s=trial.time_limit_s,
         seed=trial.seed,
-        options=options,
         checker=checker,
+        **planning_arguments(spec),
     )
     return {
         "task_success": None,
@@ -252,7 +261,6 @@ _BULKY = (
 def _execute_record(
     trial: Trial, spec: PlannerLabel, checker: Any, goal: np.ndarray
 ) -> dict[str, Any]:
-    from planners import planner_spec
     from planners.execution import execute
 
     system = _system(trial)
@@ -265,14 +273,11 @@ def _execute_record(
         system,
         system.rest_state(),
         goal,
-        planner=spec.planner,
-        space=spec.space,
-        projector=spec.projector,
         seed=trial.seed,
         disturbance=disturbance,
         time_limit_s=trial.time_limit_s,
-        options=planner_spec(spec.planner).options(spec.checker_mode),
         checker=checker,
+        **planning_arguments(spec),
     )
     out = r.to_json()
     record = {

@@ -151,11 +151,6 @@ class Simulation:
         d, (r, h) = self.data, self.physics.grasp_bodies
         return d.xmat[r].reshape(3, 3).T @ (d.xpos[h] - d.xpos[r])
 
-    def robot_external_torque_nm(self) -> np.ndarray:
-        """The torque the grasp exerts on the robot's joints (6,) [N m], as joint torque
-        sensing (or a wrist force/torque sensor through the Jacobian) measures it."""
-        return self.data.qfrc_constraint[self._robot_dofs].copy()
-
     def robot_jacobian(self) -> np.ndarray:
         """The grasp point's linear (3) and angular (3) velocity per robot joint speed (6, 6),
         world frame."""
@@ -177,8 +172,7 @@ class Simulation:
         """One step with the robot floating: its PD targets are where it is and how it moves and
         its integral action is cleared, so that it offers the arm nothing but its own
         gravity-compensated inertia (a robot yielding to the person: force control with a zero
-        force target). A yield by admittance, moving the robot along the measured force at a
-        capped speed, kept hundreds of newtons on a person who pushes faster than the cap."""
+        force target)."""
         self._error_integral[:] = 0.0
         qd = self.robot_velocity()
         if max_speed_rad_s is not None:  # faster than this is damped: a bump does not swing it
