@@ -102,7 +102,8 @@ def add_threshold(parser: argparse.ArgumentParser, default: str | None = None) -
         type=threshold,
         default=default,
         help="the checker's operating point: f1 or recall (stored in the checkpoint), or a "
-        f"probability in [0, 1] (default{' with a checker' if default is None else ''}: f1)",
+        f"probability in [0, 1] (default{' with a checker' if default is None else ''}: "
+        f"{default or 'f1'})",
     )
 
 

@@ -25,6 +25,8 @@ from eval.experiments.trials import PLANNER_LABELS, digest, system_of
 from toolkit import ArgumentError, UnknownNameError
 
 SCENES = ("supine", "seated")
+# compare on one scene: its seated OMPL plan of seed 1 executes for 46 s of simulated time (8 s)
+SCENES_RUN = {"compare": ("supine",)}
 # `m4c eval all` at a tiny size, for the experiments that need its built checkpoints
 ALL = [
     "--trials", "1", "--seed", "1", "--positives", "20", "--negatives", "100", "--epochs", "2",
@@ -35,7 +37,10 @@ ALL = [
 # the others, on the checker `all` built: compare executes every planner (MPPI with a short
 # limit: its rows, not its successes); stress only plans; execute_50 without MPPI (compare has it)
 OTHERS = {
-    "compare": ["--trials", "1", "--seed", "1", "--mppi-time-limit", "0.2", "--time-limit", "5"],
+    "compare": [
+        "--trials", "1", "--seed", "1", "--mppi-time-limit", "0.2", "--time-limit", "5",
+        "--scenes", *SCENES_RUN["compare"],
+    ],
     "stress": [
         "--trials", "1", "--seed", "1", "--candidates", "3", "--planners", "crrtc",
         "learned-filter", "--plan-only", "--time-limit", "5",
@@ -127,6 +132,11 @@ def ray_session():
     ray.shutdown()
 
 
+def _scenes(name: str) -> tuple[str, ...]:
+    """The scenes an experiment ran on in the fixture."""
+    return SCENES_RUN.get(name, SCENES)
+
+
 def _doc(runs: Path, name: str) -> dict:
     return json.loads((runs / name / "results.json").read_text(encoding="utf-8"))
 
@@ -172,9 +182,9 @@ def test_results_json_holds_every_trial_and_its_provenance(runs, name):
             assert t["seed"] == doc["config"]["seed"] + t["index"]
     planners = PLANNERS_RUN.get(name, ("learned-filter",) if name == "checker" else ("crrtc",))
     per_row = 2 if name == "checker" else 1  # checker: both thresholds
-    assert len(trials) == len(SCENES) * len(planners) * per_row
+    assert len(trials) == len(_scenes(name)) * len(planners) * per_row
     assert {(t["planner"], t["scene"]) for t in trials} == {
-        (p, s) for p in planners for s in SCENES
+        (p, s) for p in planners for s in _scenes(name)
     }
 
 
@@ -195,7 +205,7 @@ def test_table_has_a_row_per_planner_and_scene_beside_the_paper(runs, name):
         projected = [r for r in rows if r[1] == "projected"]
         assert all(r[header.index("paper", 4)] == "0.783" for r in projected)
         return
-    want = {(PLANNER_LABELS[p].display, s) for p in PLANNERS_RUN[name] for s in SCENES}
+    want = {(PLANNER_LABELS[p].display, s) for p in PLANNERS_RUN[name] for s in _scenes(name)}
     derived = {PLANNER_LABELS[k].display: k for k, v in PLANNER_LABELS.items() if v.derived}
     assert {(r[0], r[1]) for r in rows if r[0] not in derived} == want
     assert header[header.index("task success") + 1] == "paper"
@@ -245,11 +255,11 @@ def test_analytical_trial_is_m4c_plan_with_its_seed(runs):
 
 
 def test_the_default_planner_solves_the_easy_trials(runs):
-    """The frame's tests would pass on trials that all fail: these (goal seed 0 of each scene,
+    """The frame's tests would pass on trials that all fail: these (goal seed 1 of each scene,
     solved by the default planner in a few ms) must succeed, and executed ones reach the goal."""
-    for name in ("analytical_50", "compare"):
+    for name in ("analytical_50", "compare", "execute_50"):
         trials = [t for t in _doc(runs, name)["trials"] if t["planner"] == "crrtc"]
-        assert {t["scene"] for t in trials} == set(SCENES)
+        assert {t["scene"] for t in trials} == set(_scenes(name))
         assert all(t["initial_plan_success"] for t in trials), name
         if name in EXECUTED:
             assert all(t["task_success"] for t in trials), [t["reason"] for t in trials]
@@ -257,7 +267,7 @@ def test_the_default_planner_solves_the_easy_trials(runs):
 
 def test_compare_runs_every_planner_on_the_same_queries(runs):
     trials = _doc(runs, "compare")["trials"]
-    for scene in SCENES:
+    for scene in _scenes("compare"):
         goals = {tuple(t["goal"]) for t in trials if t["scene"] == scene}
         assert len(goals) == 1, f"{scene}: planners saw different goals"
 
@@ -401,7 +411,7 @@ def test_m4c_dataset_on_ray_gives_the_same_dataset(ray_session):
     from toolkit import load_scene
 
     scene = load_scene("seated")
-    config = DatasetConfig(positives=60, negatives=120, workers=2)
+    config = DatasetConfig(positives=20, negatives=60, chunk_size=20, workers=2)
     local = generate_dataset(scene, config, seed=5, progress=False)
     with RayTrialPool(progress=False) as ray_executor:
         remote = generate_dataset(scene, config, seed=5, progress=False, map_fn=ray_executor.map)

@@ -17,6 +17,7 @@ import time
 import numpy as np
 from tqdm import tqdm
 
+from eval.arguments import learned_checker
 from learn.checker import LearnedChecker
 from planners import CRRTConnectOptions, plan, sample_goal
 from toolkit import CoupledSystem
@@ -70,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     start = system.rest_state()
     rows = []
     for thr in [] if args.throughput_only else args.thresholds:
-        checker = LearnedChecker(args.checkpoint, thr, scene=system.scene.name)
+        checker = learned_checker(args.checkpoint, thr, system.scene.name)
         for mode in args.modes:
             for n in args.trials:
                 ok, times, accepted, offered = 0, [], 0, 0
@@ -104,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
                         "acceptance_rate": accepted / offered if offered else None,
                     }
                 )
-    tput, single_s = throughput(LearnedChecker(args.checkpoint, "f1"), system)
+    tput, single_s = throughput(learned_checker(args.checkpoint, "f1", system.scene.name), system)
     # the analytical test on valid states (the full collision check), for comparison
     valid = [sample_goal(system, np.random.default_rng(args.goal_seed + i)) for i in range(100)]
     analytic_s = analytic_time_s(system, np.array(valid))

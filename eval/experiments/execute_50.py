@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 
+from eval import arguments as arg
 from eval.experiments.frame import Context, Experiment, Outcome, main_of
 
 KEYS = ("planner", "scene", "disturbance")
@@ -36,14 +37,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--disturbances", nargs="+", help="default: every one (none tremor resist slip tracking)"
     )
-    p.add_argument(
-        "--checkpoint", action="append", metavar="[SCENE=]PATH", help="for learned-filter"
-    )
-    p.add_argument("--threshold", default="f1", help="checker threshold: f1, recall or a number")
-    p.add_argument("--time-limit", type=float, help="planning time limit [s] (planner default)")
-    p.add_argument(
-        "--mppi-time-limit", type=float, help="MPPI's planning time limit [s] (default 30)"
-    )
+    arg.add_checkpoints(p, what="checkpoint of the learned filter, for every scene or one (repeat)")
+    arg.add_threshold(p, default="f1")
+    arg.add_time_limits(p)
     p.add_argument(
         "--battery", help="run a battery of conditions (urdf/batteries: clinical) instead"
     )

@@ -14,21 +14,18 @@ from __future__ import annotations
 
 import argparse
 
+from eval import arguments as arg
 from eval.experiments.frame import Context, Experiment, Outcome, main_of
 
 KEYS = ("planner", "scene")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--checkpoint",
-        action="append",
-        required=True,
-        metavar="[SCENE=]PATH",
-        help="on-policy checkpoint for every scene, or for one (repeat)",
+    arg.add_checkpoints(
+        p, required=True, what="on-policy checkpoint for every scene, or for one (repeat)"
     )
-    p.add_argument("--threshold", default="recall", help="f1, recall (default) or a number")
-    p.add_argument("--time-limit", type=float, help="planning time limit [s] (planner default)")
+    arg.add_threshold(p, default="recall")
+    arg.add_time_limits(p, mppi=False)
     p.add_argument("--disturbance", help="execution disturbance (default: tremor)")
     p.add_argument("--plan-only", action="store_true", help="plan without executing")
 
@@ -44,11 +41,8 @@ def run(ctx: Context) -> Outcome:
         summarize,
     )
     from eval.experiments.trials import Trial, preload, run_trial
-    from toolkit import ArgumentError
 
     a = ctx.args
-    if a.time_limit is not None and not a.time_limit > 0:
-        raise ArgumentError("--time-limit", f"must be positive, got {a.time_limit}")
     if not a.plan_only:
         check_disturbances([a.disturbance] if a.disturbance else [])
     ckpt = checkpoints_by_scene(a.checkpoint, a.scenes, True)

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from eval.arguments import learned_checker
 from toolkit import ArgumentError, CoupledSystem, UnknownNameError
 
 
@@ -147,7 +148,7 @@ class Trial:
     execute: bool = False
     disturbance: str | None = None
     checker: str | None = None
-    threshold: str = "f1"
+    threshold: str | float = "f1"  # f1, recall or a probability
     time_limit_s: float | None = None
     goal: tuple[float, ...] | None = None
     battery: str | None = None
@@ -172,13 +173,11 @@ def _system(trial: Trial) -> CoupledSystem:
 
 
 @cache
-def _checker(path: str, threshold: str, scene: str) -> Any:
+def _checker(path: str, threshold: str | float, scene: str) -> Any:
     import torch
 
-    from learn.checker import LearnedChecker
-
     torch.set_num_threads(1)  # two workers on two cores: one thread each
-    return LearnedChecker(path, threshold, scene=scene)
+    return learned_checker(path, threshold, scene)
 
 
 def goal_of(trial: Trial) -> np.ndarray:

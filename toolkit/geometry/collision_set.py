@@ -14,6 +14,7 @@ import hashlib
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from functools import cache
 from typing import Any
 
 import coal
@@ -158,6 +159,15 @@ def box_points(half: np.ndarray, spacing_m: float) -> np.ndarray:
     return np.unique(np.concatenate(faces), axis=0)
 
 
+@cache
+def _box_samples(half: tuple[float, float, float], spacing_m: float, k: int) -> np.ndarray:
+    """``k`` farthest points of `box_points` (read-only; a scene's boxes are sampled once per
+    process, however many systems are built of it)."""
+    points = farthest_points(box_points(np.array(half), spacing_m), k)
+    points.flags.writeable = False
+    return points
+
+
 @dataclass(frozen=True)
 class Body:
     """One collision body, in its parent joint's frame.
@@ -231,7 +241,7 @@ def _body(obj: object, name: str, obstacle: bool, mesh_points: int, spacing_m: f
         return Body(name, int(obj.parentJoint), shape, M, size, tuple(caps), points, 0.0, obstacle)
     if isinstance(g, coal.Box):
         shape, size = "box", np.array(g.halfSide, dtype=float)
-        local = farthest_points(box_points(size, spacing_m), mesh_points)
+        local = _box_samples(tuple(map(float, size)), spacing_m, mesh_points)
     elif isinstance(g, coal.Sphere):
         shape, size, local = "sphere", np.array([g.radius, 0.0, 0.0]), np.zeros((1, 3))
     elif isinstance(g, coal.Cylinder):
