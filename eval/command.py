@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import copy
 import os
+import re
 import signal
 import sys
 import threading
@@ -23,6 +24,10 @@ EXIT_UNSOLVED = 1
 EXIT_USAGE = 2
 EXIT_INTERNAL = 3  # an unexpected exception: a bug, not a failed query
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, as shells report it
+# a value, not an option: a negative number or a comma-separated list that starts with one
+# (``--start -1.44,-1.2,...``: every real UR5 state has negative angles)
+_NUMBER = r"-?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?"
+NEGATIVE_VALUE = re.compile(rf"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?(,\s*{_NUMBER})*,?$")
 
 
 class HelpFormatter(argparse.HelpFormatter):
@@ -59,6 +64,9 @@ class Parser(argparse.ArgumentParser):
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         kwargs.setdefault("formatter_class", HelpFormatter)
         super().__init__(*args, **kwargs)
+        # argparse takes "-1.44,0.2" for an option; this one takes it for a value (its options
+        # never look like negative numbers)
+        self._negative_number_matcher = NEGATIVE_VALUE
 
     def _build(self) -> None:
         if self.deferred is not None:

@@ -26,6 +26,24 @@ def check_output_path(path: str | os.PathLike[str], flag: str = "") -> Path:
     return p
 
 
+def check_new_directory(path: str | os.PathLike[str], flag: str = "") -> Path:
+    """Fail now if the directory ``path`` (to be created, such as a rosbag2) exists or its parent
+    cannot be written.
+
+    Raises:
+        OutputPathError: it exists, or its parent is missing or not writable.
+    """
+    p = Path(path)
+    if p.exists():
+        raise OutputPathError("exists: remove it or choose another name", str(p), flag)
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise OutputPathError(f"directory {parent} does not exist", str(p), flag)
+    if not os.access(parent, os.W_OK):
+        raise OutputPathError("not writable", str(p), flag)
+    return p
+
+
 def write_atomic(path: str | os.PathLike[str], data: str | bytes, flag: str = "") -> Path:
     """Write ``data`` to a temporary file beside ``path`` and rename it over ``path``, so that an
     interrupted write leaves the old file (or none), never half of the new one."""

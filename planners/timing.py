@@ -75,10 +75,11 @@ def joint_limits(system: CoupledSystem) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _rest_to_rest(
-    way: np.ndarray, speed: np.ndarray, accel: np.ndarray, period: float
+    way: np.ndarray, speed: np.ndarray, accel: np.ndarray, period: float, at_knots: bool = False
 ) -> Trajectory:
     """Straight segments between the waypoints, each from rest to rest on the fastest synchronised
-    trapezoid the limits allow (slower than toppra's, but feasible for any path)."""
+    trapezoid the limits allow (slower than toppra's, but feasible for any path); sampled every
+    ``period`` [s], or at the waypoints with ``at_knots``."""
     starts, durations, profiles = [0.0], [], []
     for a, b in itertools.pairwise(way):
         d = np.abs(b - a)
@@ -92,7 +93,7 @@ def _rest_to_rest(
         profiles.append((ramp, peak, acc))
         starts.append(starts[-1] + T)
     duration = starts[-1]
-    times = np.append(np.arange(0.0, duration, period), duration)
+    times = np.array(starts) if at_knots else np.append(np.arange(0.0, duration, period), duration)
     k = np.clip(np.searchsorted(starts, times, side="right") - 1, 0, len(durations) - 1)
     pos, vel, acc_out = (np.empty((len(times), way.shape[1])) for _ in range(3))
     for i, (t, seg) in enumerate(zip(times, k, strict=True)):
@@ -112,13 +113,23 @@ def _rest_to_rest(
 
 
 def time_parameterize(
-    system: CoupledSystem, path: np.ndarray, grid_points: int = GRID_POINTS
+    system: CoupledSystem,
+    path: np.ndarray,
+    grid_points: int = GRID_POINTS,
+    period_s: float | None = None,
+    at_knots: bool = False,
 ) -> Trajectory:
     """Time-optimal trajectory along ``path`` (n, 10) [rad], at rest at both ends, on toppra's
     grid of ``grid_points`` (its cost grows linearly with them).
 
+    Samples every ``period_s`` [s] (default: the scene's ``sample_period_s``) and at the end;
+    with ``at_knots``, at the times the trajectory passes the path's waypoints instead
+    (repeated waypoints once). Either way the limits are checked at the periodic samples (and at
+    the knots), so the same path and period give the same timing.
+
     Raises:
-        ArgumentError: a path of the wrong shape or with non-finite values.
+        ArgumentError: a path of the wrong shape or with non-finite values, or a period that is
+            not a positive number.
         SceneError: the scene has no ``[timing]`` table.
         TimingError: the limits still exceeded after `SLOWDOWN_PASSES` uniform slow-downs.
     """
@@ -129,8 +140,10 @@ def time_parameterize(
     path = np.asarray(path, dtype=float)
     if path.ndim != 2 or path.shape[1] != 10 or len(path) < 1 or not np.all(np.isfinite(path)):
         raise ArgumentError("path", f"expected a finite (n, 10) array, got shape {path.shape}")
+    if period_s is not None and not (math.isfinite(period_s) and period_s > 0):
+        raise ArgumentError("period_s", f"must be a positive number of seconds, not {period_s}")
     speed, accel = joint_limits(system)
-    period = system.scene.timing.sample_period_s
+    period = system.scene.timing.sample_period_s if period_s is None else float(period_s)
     keep = np.concatenate([[True], np.abs(np.diff(path, axis=0)).max(axis=1) > 1e-9])
     way = path[keep]
     if len(way) < 2:
@@ -149,7 +162,8 @@ def time_parameterize(
     )
     traj = algo.compute_trajectory(0.0, 0.0)
     if traj is None:  # a badly conditioned spline (a zig-zag path): stop at every waypoint
-        return _rest_to_rest(way, speed, accel, period)
+        return _rest_to_rest(way, speed, accel, period, at_knots)
+    knots = _knot_times_s(traj, s / s[-1]) if at_knots else np.zeros(0)
     # toppra holds the limits on its grid; between grid points the spline's curvature can push a
     # sample slightly past them. Slow the whole trajectory uniformly until every sample is within.
     k = 1.0
@@ -157,6 +171,8 @@ def time_parameterize(
     for _ in range(SLOWDOWN_PASSES):
         duration = float(traj.duration) * k
         times = np.append(np.arange(0.0, duration, period), duration)
+        if at_knots:
+            times = np.union1d(times, knots * k)
         u = times / k
         velocities = np.asarray(traj(u, 1)) / k
         accelerations = np.asarray(traj(u, 2)) / k**2
@@ -172,6 +188,31 @@ def time_parameterize(
             f"the trajectory still exceeds its limits by {100 * (ratio - 1):.1f} % after "
             f"{SLOWDOWN_PASSES} uniform slow-downs"
         )
+    if at_knots:  # the knots only, now that every sample is within the limits
+        keep = np.isin(times, knots * k)
+        times, u = knots * k, knots
+        velocities, accelerations = velocities[keep], accelerations[keep]
     positions = np.asarray(traj(u))
     positions[0], positions[-1] = way[0], way[-1]
+    velocities[0], velocities[-1] = 0.0, 0.0
     return Trajectory(times, positions, velocities, accelerations, duration)
+
+
+def _knot_times_s(traj: Any, knots_u: np.ndarray) -> np.ndarray:
+    """Times [s] at which toppra's constant-acceleration parametrisation ``traj`` reaches the
+    path parameters ``knots_u`` (increasing, from 0 to 1): on each grid interval the parameter
+    moves as ``s0 + v0 t + u t^2 / 2``, solved for ``t``."""
+    ss, ts = np.asarray(traj._ss), np.asarray(traj._ts)
+    vs, us = np.asarray(traj._velocities), np.asarray(traj._us)
+    out = np.empty(len(knots_u))
+    for i, target in enumerate(knots_u):
+        k = int(np.clip(np.searchsorted(ss, target, side="right") - 1, 0, len(us) - 1))
+        d, v0, a = target - ss[k], vs[k], us[k]
+        if abs(a) > 1e-12:
+            disc = max(v0 * v0 + 2.0 * a * d, 0.0)
+            dt = (-v0 + math.sqrt(disc)) / a if v0 > 0 or a > 0 else 0.0
+        else:
+            dt = d / v0 if v0 > 0 else 0.0
+        out[i] = ts[k] + min(max(dt, 0.0), ts[k + 1] - ts[k])
+    out[0], out[-1] = ts[0], ts[-1]
+    return out

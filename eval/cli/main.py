@@ -32,6 +32,11 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
         "eval.cli.export_urdf",
         "write the whole system (robot, arm, scene) as one URDF",
     ),
+    (
+        "export-trajectory",
+        "eval.cli.export_trajectory",
+        "write a plan's robot trajectory for a UR robot: rosbag2, FollowJointTrajectory goal, CSV",
+    ),
     ("dataset", "eval.cli.dataset", "generate a labelled dataset for the learned checker"),
     ("train", "eval.cli.train", "train the learned checker on one or more datasets"),
     (

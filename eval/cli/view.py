@@ -9,7 +9,7 @@ from pathlib import Path
 
 from eval.output import check_output_path
 from eval.viewer import DEFAULT_RATE_HZ, load_motion, write_view
-from toolkit.errors import ArgumentError, ToolkitError
+from toolkit.errors import ArgumentError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -32,22 +32,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Write the page; print where it is."""
-    from toolkit import CoupledSystem, load_scene
+    from eval.record_file import record_system
 
     if not (math.isfinite(args.rate) and args.rate > 0):
         raise ArgumentError("--rate", f"must be a positive number of frames/s, not {args.rate}")
     output = args.output or str(Path(args.motion).with_suffix(".html"))
     check_output_path(output, "-o")
     motion = load_motion(args.motion)
-    scene = args.scene or motion.scene
-    if not scene:
-        raise ArgumentError(args.motion, "names no scene; give --scene")
-    try:
-        system = CoupledSystem(load_scene(scene))
-    except ToolkitError as exc:
-        if args.scene:
-            raise
-        raise ArgumentError(args.motion, f"its scene: {exc}; give --scene") from exc
+    system = record_system(motion.scene, args.scene, args.motion)
     title = args.title or f"{system.scene.name}: {motion.label}"
     path = write_view(system, motion.states, output, motion.times_s, title, args.rate, flag="-o")
     size_mb = path.stat().st_size / 1e6

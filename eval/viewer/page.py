@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from eval.output import check_output_path, write_atomic
+from eval.record_file import read_record, record_states
 from toolkit.errors import ArgumentError
 
 if TYPE_CHECKING:
@@ -120,24 +121,6 @@ def frame_metrics(system: CoupledSystem, states: np.ndarray) -> FrameMetrics:
 
 
 # -- reading plan and execution files ---------------------------------------------------------
-def _states(value: object, key: str, source: str) -> np.ndarray:
-    from toolkit.model import JOINT_NAMES
-
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ArgumentError(source, f"{key} is not a numeric array: {exc}") from exc
-    if arr.size == 0:
-        raise ArgumentError(source, f"{key} is empty: nothing to show")
-    if arr.ndim != 2 or arr.shape[1] != len(JOINT_NAMES):
-        raise ArgumentError(
-            source, f"{key} has shape {arr.shape}, expected (n, {len(JOINT_NAMES)})"
-        )
-    if not np.all(np.isfinite(arr)):
-        raise ArgumentError(source, f"{key} holds NaN or infinite values")
-    return arr
-
-
 def load_motion(path: str | Path) -> Motion:
     """Read a plan JSON (``m4c plan --json``/``-o``: ``path``, optional ``trajectory``) or an
     execution JSON (``m4c execute``: ``executed_states``, ``executed_times_s``).
@@ -145,30 +128,13 @@ def load_motion(path: str | Path) -> Motion:
     Raises:
         ArgumentError: (named by the file) it is missing, not JSON, or holds neither.
     """
-    from toolkit.file_kind import HEAD_BYTES, file_kind
-    from toolkit.model import JOINT_NAMES
-
     src = str(path)
-    try:
-        raw = Path(path).read_bytes()
-    except OSError as exc:
-        raise ArgumentError(src, f"cannot be read ({exc.strerror or exc})") from exc
-    try:
-        data = json.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        kind = file_kind(raw[:HEAD_BYTES])
-        why = f"truncated or garbled JSON ({exc})" if kind == "JSON text" else kind
-        raise ArgumentError(src, f"is not JSON: {why}; expected a plan or execution") from exc
-    if not isinstance(data, dict):
-        raise ArgumentError(src, "holds no JSON object; expected a plan or execution")
-    names = data.get("joint_names")
-    if names is not None and names != list(JOINT_NAMES):
-        raise ArgumentError(src, f"joint_names {names} are not {list(JOINT_NAMES)}")
+    data = read_record(path)
     status = "solved" if data.get("success") else f"not solved: {data.get('reason') or '?'}"
     label = f"{data.get('planner', '?')}, seed {data.get('seed', '?')}, {status}"
     scene = str(data.get("scene") or "")
     if "executed_states" in data:
-        states = _states(data["executed_states"], "executed_states", src)
+        states = record_states(data["executed_states"], "executed_states", src)
         times = data.get("executed_times_s")
         if times is None:
             raise ArgumentError(src, "has executed_states but no executed_times_s")
@@ -181,12 +147,12 @@ def load_motion(path: str | Path) -> Motion:
         )
     traj = data.get("trajectory")
     if isinstance(traj, dict) and traj.get("positions"):
-        states = _states(traj["positions"], "trajectory.positions", src)
+        states = record_states(traj["positions"], "trajectory.positions", src)
         times_s = _times(traj.get("times_s"), len(states), src, "trajectory.times_s")
         return Motion(states, times_s, "trajectory", scene, f"timed plan, {label}")
     if not data["path"]:
         raise ArgumentError(src, f"holds an empty path ({status}): nothing to show")
-    return Motion(_states(data["path"], "path", src), None, "path", scene, f"plan, {label}")
+    return Motion(record_states(data["path"], "path", src), None, "path", scene, f"plan, {label}")
 
 
 def _times(value: object, n: int, source: str, key: str) -> np.ndarray:
