@@ -256,3 +256,56 @@ def test_the_command_writes_each_format_and_accepts_negative_angles(tmp_path, pl
     argv = ["export-trajectory", str(plan_file), "--format", "ros2-bag", "-o", str(tmp_path / "b")]
     assert main(argv) == 2
     assert "exists" in capsys.readouterr().err
+
+
+def test_an_execution_recording_holds_every_channel_at_the_monitor_rate(tmp_path, supine, capsys):
+    """``m4c execute --record``: read back with the ``mcap`` library (not the writer's): the ROS 2
+    profile, CDR messages, one joint state per executed state for each chain, the grasp force
+    per tick, and one log message per monitor event (a push makes some)."""
+    from mcap.reader import make_reader
+
+    from planners.execution import Push, execute
+
+    goal = sample_goal(supine, np.random.default_rng(1))
+    bump = Push(1.0, 0.3, (100.0,) + (0.0,) * 9)
+    e = execute(supine, supine.rest_state(), goal, seed=1, disturbance="none", push=bump)
+    assert e.events and e.disturbance_scale == 1.0
+    doc = json.loads(json.dumps(e.to_json(), allow_nan=False))  # as m4c execute -o writes it
+    assert np.nanmax(e.executed_grasp_force_n) == e.peak_grasp_force_n
+    assert len(e.executed_grasp_force_n) == len(e.executed_states)
+    from eval.export.ros2_bag import (
+        EVENTS_TOPIC,
+        FORCE_TOPIC,
+        ROBOT_STATES_TOPIC,
+        write_recording,
+    )
+
+    mcap_file = write_recording(doc, tmp_path / "run.mcap")
+    assert (
+        mcap_file == tmp_path / "run" / "run.mcap" and (tmp_path / "run" / "metadata.yaml").exists()
+    )
+    with mcap_file.open("rb") as f:
+        reader = make_reader(f)
+        assert reader.get_header().profile == "ros2"
+        summary = reader.get_summary()
+        counts = {
+            c.topic: summary.statistics.channel_message_counts.get(cid, 0)
+            for cid, c in summary.channels.items()
+        }
+        schemas = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+        assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
+    n = len(e.executed_states)
+    assert counts == {
+        ROBOT_STATES_TOPIC: n,
+        HUMAN_TOPIC: n,
+        FORCE_TOPIC: int(np.isfinite(e.executed_grasp_force_n).sum()),
+        EVENTS_TOPIC: len(e.events),
+    }
+    assert schemas[EVENTS_TOPIC] == "rcl_interfaces/msg/Log"
+    topics = read_bag(tmp_path / "run")
+    (_, last), = topics[ROBOT_STATES_TOPIC][-1:]  # fmt: skip
+    np.testing.assert_array_equal(last.position, e.executed_states[-1, :6])
+    levels = [m.level for _, m in topics[EVENTS_TOPIC]]
+    info = ("note", "resume", "speed restored")
+    assert levels == [40 if ev.action == "abort" else 20 if ev.action in info else 30
+                      for ev in e.events]  # fmt: skip

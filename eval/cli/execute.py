@@ -40,6 +40,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout, only")
     p.add_argument("-o", "--output", help="also write the JSON result to this file")
     p.add_argument("--view", help="also write an HTML animation of the execution to this file")
+    p.add_argument(
+        "--record",
+        metavar="NAME.mcap",
+        help="also record the run as a rosbag2 (MCAP, ROS 2 CDR) in the new directory NAME: "
+        "both chains' joints, the grasp force and the monitor's events at the monitor rate, for "
+        "Foxglove and ros2 bag play (needs the 'ros' extra)",
+    )
 
 
 def _summary(r) -> str:
@@ -73,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from eval.output import check_output_path, write_atomic
+    from eval.output import check_new_directory, check_output_path, write_atomic
     from planners.execution import execute
     from planners.goals import sample_goal
     from toolkit import ArgumentError, CoupledSystem, load_scene
@@ -85,6 +92,11 @@ def run(args: argparse.Namespace) -> int:
     for flag, path in (("-o", args.output), ("--view", args.view)):
         if path:
             check_output_path(path, flag)
+    if args.record:
+        from eval.export.ros2_bag import recording_path, typestore
+
+        check_new_directory(recording_path(args.record), "--record")
+        typestore("--record")  # rosbags installed: refused now, not after the run
     scene = load_scene(args.scene)
     disturbance = args.disturbance
     if args.condition:
@@ -129,13 +141,22 @@ def run(args: argparse.Namespace) -> int:
         from eval.viewer.page import write_view
 
         write_view(system, result.executed_states, args.view, times_s=result.executed_times_s)
+    recording = None
+    if args.record:
+        from eval.export.ros2_bag import write_recording
+
+        recording = write_recording(out, args.record)
     if args.json:
         sys.stdout.write(json.dumps(out) + "\n")
     else:
         print(_summary(result))
         for e in result.events:
             print(f"  {e.time_s:7.2f} s  {e.action:<17} {e.detail}")
-        for flag, path in (("result", args.output), ("animation", args.view)):
+        for flag, path in (
+            ("result", args.output),
+            ("animation", args.view),
+            ("recording", recording),
+        ):
             if path:
                 print(f"{flag} written to {path}")
     return 0 if result.success else 1

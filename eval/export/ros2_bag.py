@@ -16,9 +16,12 @@ same bag).
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import tempfile
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -38,11 +41,16 @@ BAG_VERSION = 8  # Humble's rosbag2 does not load version 9 metadata
 COMMAND_TOPIC_ENDINGS = ("/joint_trajectory", "/commands", "/follow_joint_trajectory")
 
 
-def _typestore() -> Any:
+def typestore(flag: str = "--format ros2-bag") -> Any:
+    """The ROS 2 (Humble) message types of rosbags (``flag``: the option that needs them).
+
+    Raises:
+        ArgumentError: rosbags is not installed (the 'ros' extra).
+    """
     try:
         from rosbags.typesys import Stores, get_typestore
     except ImportError as exc:  # the optional extra
-        raise ArgumentError("--format ros2-bag", 'needs rosbags: pip install -e ".[ros]"') from exc
+        raise ArgumentError(flag, 'needs rosbags: pip install -e ".[ros]"') from exc
     return get_typestore(Stores.ROS2_HUMBLE)
 
 
@@ -62,6 +70,41 @@ def check_topic(topic: str, flag: str = "--human-topic") -> str:
     return topic
 
 
+@contextmanager
+def _bag(out: str | Path, flag: str) -> Iterator[tuple[Any, Any]]:
+    """A rosbag2 writer (MCAP, version 8) and the typestore, for the new directory ``out``:
+    written in a temporary directory beside it and renamed at the end, so that a failure
+    leaves nothing behind."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    ts = typestore(flag)
+    out = check_new_directory(out, flag)
+    parent = out.parent if str(out.parent) else Path(".")
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
+    try:
+        bag = tmp / out.name
+        with Writer(bag, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP) as writer:
+            yield writer, ts
+        os.replace(bag, out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _stamp(T: Any, t_ns: int) -> Any:
+    return T["builtin_interfaces/msg/Time"](sec=t_ns // 10**9, nanosec=t_ns % 10**9)
+
+
+def _header(T: Any, t_ns: int, frame: str = "") -> Any:
+    return T["std_msgs/msg/Header"](stamp=_stamp(T, t_ns), frame_id=frame)
+
+
+def _joint_state(T: Any, t_ns: int, names: Any, q: Any, qd: Any) -> Any:
+    return T["sensor_msgs/msg/JointState"](
+        header=_header(T, t_ns), name=list(names), position=_f64(q), velocity=_f64(qd),
+        effort=_f64([]),
+    )  # fmt: skip
+
+
 def write_bag(
     traj: RobotTrajectory,
     out: str | Path,
@@ -69,74 +112,115 @@ def write_bag(
     start_ns: int = 0,
     flag: str = "-o",
 ) -> Path:
-    """Write the bag directory ``out`` (which must not exist) and return it; written in a
-    temporary directory beside it and renamed, so a failure leaves nothing behind.
+    """Write the bag directory ``out`` (which must not exist) and return it.
 
     Raises:
         OutputPathError: ``out`` exists or its parent cannot be written.
         ArgumentError: rosbags is not installed; a topic that is not one.
     """
-    from rosbags.rosbag2 import StoragePlugin, Writer
-
-    ts = _typestore()
     check_topic(human_topic)
-    out = check_new_directory(out, flag)
-    parent = out.parent if str(out.parent) else Path(".")
-    T = ts.types
-    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
-    Duration = T["builtin_interfaces/msg/Duration"]
-
-    def header(t_ns: int, frame: str = "") -> Any:
-        return Header(stamp=Time(sec=t_ns // 10**9, nanosec=t_ns % 10**9), frame_id=frame)
-
-    stamps = [start_ns + round(float(t) * 1e9) for t in traj.times_s]
-    points = []
-    for t, q, qd, qdd in zip(
-        traj.times_s, traj.positions_rad, traj.velocities_rad_s, traj.accelerations_rad_s2,
-        strict=True,
-    ):  # fmt: skip
-        sec, nanosec = duration(float(t))
-        points.append(
-            T["trajectory_msgs/msg/JointTrajectoryPoint"](
-                positions=_f64(q),
-                velocities=_f64(qd),
-                accelerations=_f64(qdd),
-                effort=_f64([]),
-                time_from_start=Duration(sec=sec, nanosec=nanosec),
-            )
-        )
-    trajectory = T["trajectory_msgs/msg/JointTrajectory"](
-        header=header(start_ns), joint_names=list(traj.joint_names), points=points
-    )
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
-    bag = tmp / out.name
-    try:
-        with Writer(bag, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP) as w:
-            c_traj = w.add_connection(TRAJECTORY_TOPIC, trajectory.__msgtype__, typestore=ts)
-            w.write(c_traj, start_ns, ts.serialize_cdr(trajectory, trajectory.__msgtype__))
-            js_type, tf_type = "sensor_msgs/msg/JointState", "tf2_msgs/msg/TFMessage"
-            c_human = w.add_connection(human_topic, js_type, typestore=ts)
-            c_tf = w.add_connection(TF_TOPIC, tf_type, typestore=ts)
-            for k, stamp in enumerate(stamps):
-                js = T[js_type](
-                    header=header(stamp),
-                    name=list(traj.human_joint_names),
-                    position=_f64(traj.human_positions_rad[k]),
-                    velocity=_f64(traj.human_velocities_rad_s[k]),
+    js_type, tf_type = "sensor_msgs/msg/JointState", "tf2_msgs/msg/TFMessage"
+    with _bag(out, flag) as (w, ts):
+        T = ts.types
+        points = []
+        for t, q, qd, qdd in zip(
+            traj.times_s, traj.positions_rad, traj.velocities_rad_s, traj.accelerations_rad_s2,
+            strict=True,
+        ):  # fmt: skip
+            sec, nanosec = duration(float(t))
+            points.append(
+                T["trajectory_msgs/msg/JointTrajectoryPoint"](
+                    positions=_f64(q),
+                    velocities=_f64(qd),
+                    accelerations=_f64(qdd),
                     effort=_f64([]),
+                    time_from_start=T["builtin_interfaces/msg/Duration"](sec=sec, nanosec=nanosec),
                 )
-                w.write(c_human, stamp, ts.serialize_cdr(js, js_type))
-                w.write(
-                    c_tf,
-                    stamp,
-                    ts.serialize_cdr(
-                        _tf(T, header(stamp, WORLD_FRAME), traj.grasp_to_world[k]), tf_type
-                    ),
-                )
-        os.replace(bag, out)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return out
+            )
+        trajectory = T["trajectory_msgs/msg/JointTrajectory"](
+            header=_header(T, start_ns), joint_names=list(traj.joint_names), points=points
+        )
+        c_traj = w.add_connection(TRAJECTORY_TOPIC, trajectory.__msgtype__, typestore=ts)
+        w.write(c_traj, start_ns, ts.serialize_cdr(trajectory, trajectory.__msgtype__))
+        c_human = w.add_connection(human_topic, js_type, typestore=ts)
+        c_tf = w.add_connection(TF_TOPIC, tf_type, typestore=ts)
+        for k, t in enumerate(traj.times_s):
+            stamp = start_ns + round(float(t) * 1e9)
+            js = _joint_state(
+                T, stamp, traj.human_joint_names, traj.human_positions_rad[k],
+                traj.human_velocities_rad_s[k],
+            )  # fmt: skip
+            w.write(c_human, stamp, ts.serialize_cdr(js, js_type))
+            tf = _tf(T, _header(T, stamp, WORLD_FRAME), traj.grasp_to_world[k])
+            w.write(c_tf, stamp, ts.serialize_cdr(tf, tf_type))
+    return Path(out)
+
+
+# the monitor's actions as log levels (`planners.execution.actions`)
+EVENT_LEVELS = {"abort": 40, "note": 20, "resume": 20, "speed restored": 20}  # else WARN (30)
+ROBOT_STATES_TOPIC = "/joint_states"
+FORCE_TOPIC = "/manip4care/grasp_force"
+EVENTS_TOPIC = "/manip4care/monitor_events"
+
+
+def recording_path(path: str | Path) -> Path:
+    """The bag directory of ``--record NAME.mcap``: ``NAME/`` beside it, holding ``NAME.mcap``
+    and ``metadata.yaml`` (what ``ros2 bag play NAME`` reads; Foxglove opens ``NAME.mcap``)."""
+    p = Path(path)
+    return p.with_suffix("") if p.suffix == ".mcap" else p
+
+
+def write_recording(
+    execution: Mapping[str, Any], out: str | Path, start_ns: int = 0, flag: str = "--record"
+) -> Path:
+    """The executed run of ``execution`` (an `ExecutionResult.to_json` object) as a rosbag2 at
+    `recording_path` of ``out``, at the monitor's rate: the robot's joints on `/joint_states`,
+    the person's on `HUMAN_TOPIC` (``sensor_msgs/JointState``, velocities by differences), the
+    grasp force [N] on `FORCE_TOPIC` (``std_msgs/Float64``), and the monitor's events on
+    `EVENTS_TOPIC` (``rcl_interfaces/Log``: aborts as errors, holds, yields, repairs and replans
+    as warnings). Returns the ``.mcap`` file's path.
+
+    Raises:
+        OutputPathError: the bag directory exists or its parent cannot be written.
+        ArgumentError: rosbags is not installed.
+    """
+    from toolkit import JOINT_NAMES
+
+    states = np.asarray(execution["executed_states"], dtype=float).reshape(-1, 10)
+    times = np.asarray(execution["executed_times_s"], dtype=float)
+    force = np.array([math.nan if f is None else f for f in execution["executed_grasp_force_n"]])
+    speeds = np.zeros_like(states)
+    if len(states) > 1:
+        speeds[1:] = np.diff(states, axis=0) / np.maximum(np.diff(times), 1e-9)[:, None]
+    bag = recording_path(out)
+    js, f64, log = "sensor_msgs/msg/JointState", "std_msgs/msg/Float64", "rcl_interfaces/msg/Log"
+    with _bag(bag, flag) as (w, ts):
+        T = ts.types
+        c_robot = w.add_connection(ROBOT_STATES_TOPIC, js, typestore=ts)
+        c_human = w.add_connection(HUMAN_TOPIC, js, typestore=ts)
+        c_force = w.add_connection(FORCE_TOPIC, f64, typestore=ts)
+        c_events = w.add_connection(EVENTS_TOPIC, log, typestore=ts)
+        for x, v, t, f in zip(states, speeds, times, force, strict=True):
+            stamp = start_ns + round(float(t) * 1e9)
+            robot = _joint_state(T, stamp, JOINT_NAMES[:6], x[:6], v[:6])
+            human = _joint_state(T, stamp, JOINT_NAMES[6:], x[6:], v[6:])
+            w.write(c_robot, stamp, ts.serialize_cdr(robot, js))
+            w.write(c_human, stamp, ts.serialize_cdr(human, js))
+            if math.isfinite(f):
+                w.write(c_force, stamp, ts.serialize_cdr(T[f64](data=float(f)), f64))
+        for t, action, detail in execution.get("events", []):
+            stamp = start_ns + round(float(t) * 1e9)
+            msg = T[log](
+                stamp=_stamp(T, stamp),
+                level=EVENT_LEVELS.get(action, 30),
+                name="manip4care.monitor",
+                msg=f"{action}: {detail}" if detail else action,
+                file="",
+                function="",
+                line=0,
+            )
+            w.write(c_events, stamp, ts.serialize_cdr(msg, log))
+    return bag / f"{bag.name}.mcap"
 
 
 def _tf(T: Any, head: Any, M: np.ndarray) -> Any:
@@ -159,7 +243,7 @@ def read_bag(path: str | Path) -> dict[str, list[tuple[int, Any]]]:
     """Every message of a bag by topic, as (timestamp [ns], message), in the order written."""
     from rosbags.rosbag2 import Reader
 
-    ts = _typestore()
+    ts = typestore()
     out: dict[str, list[tuple[int, Any]]] = {}
     with Reader(path) as reader:
         for conn, stamp, raw in reader.messages():

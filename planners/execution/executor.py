@@ -581,10 +581,12 @@ def execute(
         except PhysicsError as exc:
             task.events.append(Event(exc.time_s, ABORT, str(exc)))
             reason = str(exc)
-    return _result(ctx, task, plans, first, reason, name, seed, planner, goal_point, wall0)
+    return _result(
+        ctx, task, plans, first, reason, name, disturbance_scale, seed, planner, goal_point, wall0
+    )
 
 
-def _result(ctx, task, plans, first, reason, name, seed, planner, goal_point, wall0):
+def _result(ctx, task, plans, first, reason, name, scale, seed, planner, goal_point, wall0):
     rec, sim, scene = task.rec, task.sim, ctx.system.scene
     states = np.array(rec.states) if rec.states else np.empty((0, 10))
     points = np.array(
@@ -615,10 +617,12 @@ def _result(ctx, task, plans, first, reason, name, seed, planner, goal_point, wa
         seed=seed,
         planner=planner,
         disturbance=name,
+        disturbance_scale=float(scale),
         executed_states=states,
         executed_times_s=np.array(rec.times),
         executed_model_residuals=np.array(rec.model_residuals).reshape(-1, 2),
         executed_weld_gaps=np.array(rec.gaps).reshape(-1, 2),
+        executed_grasp_force_n=np.array(rec.tick_forces, dtype=float),
         replans=len(plans) - 1,
         repairs=task.repairs,
         slowdowns=task.slowdowns,

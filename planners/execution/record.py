@@ -31,6 +31,7 @@ class Record:
         self.violation = ""
         self.force_min: list[float] = []  # per tick: smallest and largest force of its steps
         self.force_max: list[float] = []
+        self.tick_forces: list[float] = []  # per state: its tick's largest force (NaN: none)
         self._tick_forces: list[float] = []
         self._next_full = -math.inf
         self._near = np.empty(0, dtype=int)
@@ -61,10 +62,12 @@ class Record:
         err = system.constraint.error(x)
         self.model_residuals.append((err.pos_m, err.rot_rad))
         self.gaps.append(gap)
-        if self._tick_forces:
+        stepped = bool(self._tick_forces)
+        if stepped:
             self.force_min.append(min(self._tick_forces))
             self.force_max.append(max(self._tick_forces))
             self._tick_forces = []
+        self.tick_forces.append(self.force_max[-1] if stepped else math.nan)
         over = np.maximum(m.x_lower - x, x - m.x_upper)
         over[6:9] = shoulder_range_error_rad
         self.rom = max(self.rom, float(over[6:].max()))

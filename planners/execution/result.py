@@ -24,6 +24,7 @@ class ExecutionResult:
             until the task ended (the force limit kept), else ``success`` or ``failed``.
         reason: ``""`` on success, else the first reason it failed.
         scene, seed, planner, disturbance: What ran.
+        disturbance_scale: The factor its magnitudes were multiplied by.
         executed_states: Simulated states at the monitor's rate (n, 10) [rad], read from the
             physics (the shoulder's ball joint as the three angles that reproduce it).
         executed_times_s: Their simulated times (n,) [s].
@@ -32,6 +33,8 @@ class ExecutionResult:
             [m, rad]: what a replay of the record through Pinocchio finds.
         executed_weld_gaps: The simulated gap between cuff and forearm at the same estimated
             grasp (n, 2) [m, rad]: what the physics has.
+        executed_grasp_force_n: The largest interaction force at the grasp over the physics
+            steps up to each state (n,) [N] (NaN at the first, before any step).
         replans: Plans made after the first (retries of the first included).
         repairs: Recoveries from a drifted, yielded or held physical state (each either
             reconnects to the plan or is followed by a replan).
@@ -72,10 +75,12 @@ class ExecutionResult:
     seed: int
     planner: str
     disturbance: str
+    disturbance_scale: float
     executed_states: np.ndarray
     executed_times_s: np.ndarray
     executed_model_residuals: np.ndarray
     executed_weld_gaps: np.ndarray
+    executed_grasp_force_n: np.ndarray
     replans: int
     repairs: int
     slowdowns: int
@@ -117,7 +122,11 @@ class ExecutionResult:
         for k in self.__dataclass_fields__:
             v = getattr(self, k)
             if isinstance(v, np.ndarray):
-                v = v.tolist()
+                v = (
+                    np.where(np.isfinite(v), v, None).tolist()
+                    if v.dtype.kind == "f"
+                    else v.tolist()
+                )
             elif isinstance(v, float) and not math.isfinite(v):
                 v = None
             elif k == "events":
