@@ -2,7 +2,8 @@
 
 Exit codes: 0 done; 1 a well-formed query that was not solved (its result is printed); 2 an error
 the user can fix (a bad scene, state, name, input file or output path), printed on one line; 3 an
-unexpected error (a bug), on one line; 130 interrupted (Ctrl-C), on one line. `m4c` and every
+unexpected error (a bug), on one line; 130 interrupted (Ctrl-C), on one line; 141 the reader of
+stdout went away (a closed pipe: nothing printed, as Unix tools end). `m4c` and every
 ``python -m eval.experiments.NAME`` run through `run_command`.
 """
 
@@ -24,6 +25,7 @@ EXIT_UNSOLVED = 1
 EXIT_USAGE = 2
 EXIT_INTERNAL = 3  # an unexpected exception: a bug, not a failed query
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, as shells report it
+EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE: the reader closed the pipe (``m4c plan | head -3``)
 # a value, not an option: a negative number or a comma-separated list that starts with one
 # (``--start -1.44,-1.2,...``: every real UR5 state has negative angles)
 _NUMBER = r"-?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?"
@@ -98,6 +100,18 @@ def _close_progress_bars() -> None:
         bar.close()
 
 
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null: what is still buffered for a closed pipe is dropped, quietly
+    (as Unix tools end when their reader goes), instead of failing again at exit."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # stdout is not a file (a test's capture)
+        pass
+    finally:
+        os.close(devnull)
+
+
 def run_command(body: Callable[[], int], prog: str = "m4c") -> int:
     """``body()``'s exit code, with errors and Ctrl-C on one line each, prefixed ``prog:``.
 
@@ -116,7 +130,12 @@ def run_command(body: Callable[[], int], prog: str = "m4c") -> int:
     previous = signal.signal(signal.SIGINT, on_sigint) if main_thread else None
     try:
         try:
-            return int(body())
+            code = int(body())
+            sys.stdout.flush()  # a closed pipe shows here, not at the interpreter's exit
+            return code
+        except BrokenPipeError:
+            _quiet_stdout()
+            return EXIT_BROKEN_PIPE
         except (ToolkitError, ValueError, OSError) as exc:
             print(f"{prog}: error: {exc}", file=sys.stderr)
             return EXIT_USAGE

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import stat
 import tempfile
 from pathlib import Path
 
@@ -46,12 +47,20 @@ def check_new_directory(path: str | os.PathLike[str], flag: str = "") -> Path:
 
 def write_atomic(path: str | os.PathLike[str], data: str | bytes, flag: str = "") -> Path:
     """Write ``data`` to a temporary file beside ``path`` and rename it over ``path``, so that an
-    interrupted write leaves the old file (or none), never half of the new one."""
+    interrupted write leaves the old file (or none), never half of the new one. A symbolic link
+    is followed (the file it names is replaced, the link kept); a path that is not a regular file
+    (``/dev/stdout``, a pipe, a terminal) is written to as it is, since it cannot be replaced."""
     p = check_output_path(path, flag)
+    payload = data.encode("utf-8") if isinstance(data, str) else data
+    if p.exists() and not stat.S_ISREG(os.stat(p).st_mode):  # os.stat follows links
+        with open(p, "wb") as f:
+            f.write(payload)
+        return p
+    p = p.resolve() if p.is_symlink() else p
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent or ".")
     try:
         with os.fdopen(fd, "wb") as f:
-            f.write(data.encode("utf-8") if isinstance(data, str) else data)
+            f.write(payload)
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 would make every result private

@@ -69,22 +69,71 @@ def record_states(value: object, key: str, source: str) -> np.ndarray:
     return arr
 
 
-def record_system(scene: str, override: str | None, source: str) -> CoupledSystem:
-    """The system of the scene a record names, or of ``override`` (``--scene``) if given.
+def scene_reference(scene: Any) -> dict[str, Any]:
+    """What a record says of its scene beside its name: ``scene_file`` (the TOML's absolute
+    path; None for a built-in scene, found by its name on any machine) and ``scene_sha256`` (of
+    the file's bytes), so that a reader finds the scene and knows whether it has changed."""
+    import hashlib
+
+    from toolkit.scene import builtin_scene_path
+
+    path = Path(scene.source)
+    try:
+        digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError:
+        return {"scene_file": None, "scene_sha256": None}
+    builtin = builtin_scene_path(scene.name)
+    is_builtin = builtin.exists() and path.resolve() == builtin.resolve()
+    return {"scene_file": None if is_builtin else str(path.resolve()), "scene_sha256": digest}
+
+
+def record_system(data: dict[str, Any], override: str | None, source: str) -> CoupledSystem:
+    """The system of the scene a record names: ``override`` (``--scene``) if given, else its
+    ``scene_file`` (a scene of one's own) or its built-in ``scene`` by name, checked against the
+    record's ``scene_sha256``; a record of ``m4c execute`` under ``--condition`` or ``--person``
+    has them applied again.
 
     Raises:
-        ArgumentError: (named by ``source``) the record names no scene, or one that cannot be
-            loaded, and no ``override``.
+        ArgumentError: (named by ``source``) the record names no scene, its scene file is gone
+            or has changed since (both hashes named), or it cannot be loaded; and no
+            ``override``.
         SceneError: ``override`` cannot be loaded.
     """
+    import hashlib
+
     from toolkit import CoupledSystem, load_scene
 
-    name = override or scene
-    if not name:
+    if override:
+        return CoupledSystem(_conditioned(load_scene(override), data))
+    name, file = str(data.get("scene") or ""), data.get("scene_file")
+    if not (name or file):
         raise ArgumentError(source, "names no scene; give --scene")
     try:
-        return CoupledSystem(load_scene(name))
+        scene = load_scene(file or name)
     except ToolkitError as exc:
-        if override:
-            raise
         raise ArgumentError(source, f"its scene: {exc}; give --scene") from exc
+    recorded = data.get("scene_sha256")
+    if recorded:
+        now = hashlib.sha256(Path(scene.source).read_bytes()).hexdigest()
+        if now != recorded:
+            raise ArgumentError(
+                source,
+                f"its scene {file or name} has changed since the record was written (sha256 "
+                f"{recorded[:16]} then, {now[:16]} now); give --scene to use it as it is",
+            )
+    return CoupledSystem(_conditioned(scene, data))
+
+
+def _conditioned(scene: Any, data: dict[str, Any]) -> Any:
+    """``scene`` under the record's battery ``condition`` and ``person``, as it ran."""
+    condition, person = data.get("condition"), data.get("person")
+    if condition:
+        from toolkit.battery import load_battery
+
+        battery, _, name = str(condition).partition(":")
+        scene = load_battery(battery).condition(name).apply(scene)
+    if person:
+        from toolkit.battery import load_person
+
+        scene = load_person(person).apply(scene)
+    return scene

@@ -46,6 +46,14 @@ def sample_goal(
         x = np.concatenate([q_R, q_H])
         if system.validity.is_valid(x):
             return x
+    if reference is not None:
+        verdict = system.validity.is_valid(ref)
+        if not verdict:  # the goals are drawn on its branch: say what is wrong with it
+            raise StateError(
+                f"invalid ({verdict.reason}: {verdict.detail}); no valid goal found on its "
+                f"inverse-kinematics branch in {MAX_GOAL_TRIES} tries",
+                "start",
+            )
     raise StateError(f"no valid goal found in {MAX_GOAL_TRIES} tries", "goal")
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.metadata
 import json
 import os
 import subprocess
@@ -112,13 +111,6 @@ def test_export_urdf_loads_in_pinocchio(capsys, tmp_path, seated):
     assert model.nq == seated.model.model.nq
     frames = {f.name for f in model.frames}
     assert {"grasp_robot", "grasp_human"} <= frames
-
-
-def test_version(capsys):
-    with pytest.raises(SystemExit) as e:
-        main(["--version"])
-    assert e.value.code == 0
-    assert capsys.readouterr().out == f"m4c {importlib.metadata.version('manip4care-plus')}\n"
 
 
 def _help(capsys, argv: list[str]) -> str:

@@ -191,6 +191,9 @@ def test_results_json_holds_every_trial_and_its_provenance(runs, name):
 @pytest.mark.parametrize("name", list(EXPERIMENTS))
 def test_table_has_a_row_per_planner_and_scene_beside_the_paper(runs, name):
     text = (runs / name / "table.md").read_text(encoding="utf-8")
+    # the heading says the size the table was made at, and the paper's where it differs
+    paper = experiment(name).default_trials
+    assert text.splitlines()[0].endswith(f": 1 (the paper: {paper})" if paper != 1 else ": 1")
     header, rows = _tables(text)[0]
     assert "paper" in header and header.index("paper") > 1
     if name == "analytical_50":

@@ -94,6 +94,7 @@ def test_page_renders_and_moves_with_the_slider(screenshots) -> None:
     for k, log in zip((0, last), logs, strict=True):
         # the page's script ran to its end at the frame asked for, without an error
         assert f"m4c-view ready: frame {k} of {last + 1}" in log, log[-2000:]
+        assert f"s, frame {k}/{last}" in log  # the label counts as #frame=K does, from 0
         assert "Uncaught" not in log, log[-2000:]
     drawn = [float((np.abs(im - BACKGROUND).max(axis=-1) > 0.12).mean()) for im in images]
     # the floor grid alone covers about 3 % of an empty scene's pixels; robot, arm, body and

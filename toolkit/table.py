@@ -9,6 +9,7 @@ key in the file is the field's name, or with ``degrees=True`` the same name in d
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 from dataclasses import dataclass
 from typing import Any, TypeVar
@@ -50,6 +51,12 @@ class Table:
                 ]
                 if near:  # the key is there under another unit suffix: report that key
                     raise self.error(near[0], f"unknown key (wrong unit? this table takes {key!r})")
+                unread = [k for k in self._data if k not in self._expected and k not in self._read]
+                typo = difflib.get_close_matches(key, unread, n=1, cutoff=0.75)
+                if typo:  # misspelt: name both the key that is there and the one that is missing
+                    raise self.error(
+                        typo[0], f"unknown key: a misspelling of {key!r}? ({key!r} is missing)"
+                    )
                 raise self.error(key, "missing required key")
             return default
         self._read.add(key)
@@ -99,7 +106,14 @@ class Table:
                 continue
             stem = key.rsplit("_", 1)[0]
             near = [k for k in self._expected if k.rsplit("_", 1)[0] == stem and k != key]
-            hint = f" (wrong unit? this table takes {near[0]!r})" if near else ""
+            typo = difflib.get_close_matches(key, self._expected, n=1, cutoff=0.75)
+            hint = (
+                f" (wrong unit? this table takes {near[0]!r})"
+                if near
+                else f" (did you mean {typo[0]!r}?)"
+                if typo
+                else ""
+            )
             raise self.error(key, f"unknown key{hint}")
 
     def expect(self, *keys: str) -> Table:

@@ -81,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from eval.output import check_new_directory, check_output_path, write_atomic
+    from eval.record_file import scene_reference
     from planners.execution import execute
     from planners.goals import sample_goal
     from toolkit import ArgumentError, CoupledSystem, load_scene
@@ -97,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
 
         check_new_directory(recording_path(args.record), "--record")
         typestore("--record")  # rosbags installed: refused now, not after the run
-    scene = load_scene(args.scene)
+    scene = base_scene = load_scene(args.scene)
     disturbance = args.disturbance
     if args.condition:
         from toolkit.battery import load_battery
@@ -134,7 +135,12 @@ def run(args: argparse.Namespace) -> int:
         options=spec.options("filter" if checker else "off"),
         checker=checker,
     )
-    out = result.to_json()
+    out = {
+        **result.to_json(),
+        **scene_reference(base_scene),
+        "condition": args.condition,
+        "person": args.person,
+    }
     if args.output:
         write_atomic(args.output, json.dumps(out), "-o")
     if args.view:

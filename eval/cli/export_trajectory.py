@@ -99,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
                 f"expected 6 joint angles [rad], got {len(current)}", "--current-joints"
             )
     record = motion_path(args.motion)
-    system = record_system(record.scene, args.scene, args.motion)
+    system = record_system(record.data, args.scene, args.motion)
     traj = robot_trajectory(
         system,
         record.path,

@@ -53,13 +53,23 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
 )
 
 
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
+class _Version(argparse.Action):
+    """``--version``: the package's version and the git commit, found only when asked."""
 
-    try:
-        return version("manip4care-plus")
-    except PackageNotFoundError:
-        return "(not installed)"
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: object) -> None:
+        super().__init__(
+            option_strings,
+            dest,
+            nargs=0,
+            default=argparse.SUPPRESS,
+            help="print the version and commit",
+        )
+
+    def __call__(self, parser: argparse.ArgumentParser, *args: object) -> None:
+        from eval.provenance import version_text
+
+        print(f"{parser.prog} {version_text()}")
+        parser.exit()
 
 
 def _deferred(module: str):
@@ -69,7 +79,7 @@ def _deferred(module: str):
 def build_parser() -> argparse.ArgumentParser:
     """The whole parser; each subcommand's arguments are added only once it is used."""
     parser = Parser(prog="m4c", description=DESCRIPTION)
-    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    parser.add_argument("--version", action=_Version)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, module, help_text in COMMANDS:
         p = sub.add_parser(name, help=help_text)

@@ -189,8 +189,9 @@ def _viewer() -> Callable[..., Path]:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from eval.record_file import scene_reference
     from planners.goals import sample_goal
-    from planners.plan import plan
+    from planners.plan import plan, prepare_state
     from planners.registry import planner_spec
     from toolkit import CoupledSystem
 
@@ -211,7 +212,8 @@ def run(args: argparse.Namespace) -> int:
         goal = arg.state_vector(args.goal, "goal")
     else:
         goal_seed = args.seed if args.goal_seed is None else args.goal_seed
-        ref = system.model.check_state(start, "start")
+        # the start's faults first (the goal is drawn on its branch); plan() gets it as given
+        ref = prepare_state(system, start, "start", args.projector, args.project_start)
         goal = sample_goal(system, np.random.default_rng(goal_seed), reference=ref)
     checker = arg.learned_checker(args.checker, args.threshold, system.scene.name)
     result = plan(
@@ -235,7 +237,7 @@ def run(args: argparse.Namespace) -> int:
         from planners.timing import time_parameterize
 
         result = dataclasses.replace(result, trajectory=time_parameterize(system, result.path))
-    out = result.to_json()
+    out = {**result.to_json(), **scene_reference(system.scene)}
     mode = str(getattr(options, "checker_mode", "off"))
     out["checker"] = _checker_summary(args, checker, mode, out["stats"])
     view = args.view if args.view and result.success else None

@@ -32,14 +32,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Write the page; print where it is."""
-    from eval.record_file import record_system
+    from eval.record_file import read_record, record_system
 
     if not (math.isfinite(args.rate) and args.rate > 0):
         raise ArgumentError("--rate", f"must be a positive number of frames/s, not {args.rate}")
     output = args.output or str(Path(args.motion).with_suffix(".html"))
     check_output_path(output, "-o")
     motion = load_motion(args.motion)
-    system = record_system(motion.scene, args.scene, args.motion)
+    system = record_system(read_record(args.motion), args.scene, args.motion)
     title = args.title or f"{system.scene.name}: {motion.label}"
     path = write_view(system, motion.states, output, motion.times_s, title, args.rate, flag="-o")
     size_mb = path.stat().st_size / 1e6

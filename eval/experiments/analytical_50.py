@@ -205,7 +205,7 @@ def run(ctx: Context) -> Outcome:
 
 EXPERIMENT = Experiment(
     "analytical_50",
-    "§V-A: analytical Constraint-RRTConnect, 50 trials per scene",
+    "§V-A: analytical Constraint-RRTConnect",
     50,
     add_arguments,
     run,

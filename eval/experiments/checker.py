@@ -231,6 +231,7 @@ EXPERIMENT = Experiment(
     50,
     add_arguments,
     run,
+    trials_are="planning trials per scene and threshold",
 )
 main = main_of(EXPERIMENT)
 

@@ -129,7 +129,7 @@ def run(ctx: Context) -> Outcome:
 
 EXPERIMENT = Experiment(
     "compare",
-    "Table II: planner comparison, 5 trials per scene, executed",
+    "Table II: planner comparison, executed",
     5,
     add_arguments,
     run,

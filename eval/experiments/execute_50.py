@@ -121,10 +121,11 @@ def run(ctx: Context) -> Outcome:
 
 EXPERIMENT = Experiment(
     "execute_50",
-    "Task success per disturbance, both scenes, ours and MPPI, 50 trials each",
+    "Task success per disturbance, both scenes, ours and MPPI",
     50,
     add_arguments,
     run,
+    trials_are="trials per planner, scene and disturbance",
 )
 
 

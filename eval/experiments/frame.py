@@ -21,7 +21,6 @@ import json
 import math
 import platform
 import shlex
-import subprocess
 import sys
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -31,6 +30,7 @@ from typing import Any
 
 from eval.command import Parser, run_command
 from eval.output import check_output_path, write_atomic
+from eval.provenance import git_state
 from toolkit import ArgumentError, OutputPathError
 
 SCHEMA = "m4c-experiment-1"
@@ -96,6 +96,7 @@ class Experiment:
         default_trials: The paper's size (``--trials`` default).
         add_arguments: Adds the experiment's own options to a parser.
         run: Runs the experiment.
+        trials_are: What ``--trials`` counts, for the table's heading.
     """
 
     name: str
@@ -103,6 +104,7 @@ class Experiment:
     default_trials: int
     add_arguments: Callable[[argparse.ArgumentParser], None]
     run: Callable[[Context], Outcome]
+    trials_are: str = "trials per planner and scene"
 
 
 @dataclass(frozen=True)
@@ -143,23 +145,6 @@ def _versions() -> dict[str, str | None]:
     return out
 
 
-def _git() -> dict[str, Any]:
-    repo = Path(__file__).resolve().parents[2]
-
-    def git(*cmd: str) -> str | None:
-        try:
-            p = subprocess.run(
-                ["git", "-C", str(repo), *cmd], capture_output=True, text=True, timeout=10
-            )
-        except (OSError, subprocess.SubprocessError):
-            return None
-        return p.stdout.strip() if p.returncode == 0 else None
-
-    commit = git("rev-parse", "HEAD")
-    status = git("status", "--porcelain", "--untracked-files=no") if commit else None
-    return {"commit": commit, "dirty": None if status is None else bool(status)}
-
-
 def command_line(args: argparse.Namespace) -> str:
     """``m4c eval NAME`` with every option that differs from its default (``--out`` always):
     a command that reruns the experiment, however it was started."""
@@ -192,7 +177,7 @@ def provenance(args: argparse.Namespace, executor: Any) -> dict[str, Any]:
         "executor": {"name": executor.name, "workers": executor.workers},
         "python": platform.python_version(),
         "versions": _versions(),
-        "git": _git(),
+        "git": git_state(),
     }
 
 
@@ -262,6 +247,15 @@ def prepare_out(out: str | Path, plot_names: Iterable[str] = ()) -> Path:
     return path
 
 
+def heading(exp: Experiment, args: argparse.Namespace) -> str:
+    """The table's heading: the experiment's title and the size it ran at, beside the paper's."""
+    trials = getattr(args, "trials", None)
+    if trials is None:
+        return exp.title
+    paper = "" if trials == exp.default_trials else f" (the paper: {exp.default_trials})"
+    return f"{exp.title}; {exp.trials_are}: {trials}{paper}"
+
+
 def write_outputs(exp: Experiment, ctx: Context, outcome: Outcome) -> Written:
     """Write ``results.json``, ``table.md`` and the plots of one run."""
     from eval.experiments.plots import (
@@ -280,7 +274,7 @@ def write_outputs(exp: Experiment, ctx: Context, outcome: Outcome) -> Written:
     }
     results = write_atomic(ctx.out / "results.json", json.dumps(jsonable(doc), indent=1) + "\n")
     command = doc["provenance"]["command"]
-    text = f"# {exp.title}\n\n`{command}`\n\n{outcome.table.strip()}\n"
+    text = f"# {heading(exp, ctx.args)}\n\n`{command}`\n\n{outcome.table.strip()}\n"
     table = write_atomic(ctx.out / "table.md", text)
     plots = []
     for name, draw in outcome.plots.items():

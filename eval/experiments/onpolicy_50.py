@@ -92,7 +92,7 @@ def run(ctx: Context) -> Outcome:
 
 EXPERIMENT = Experiment(
     "onpolicy_50",
-    "Table III: the on-policy recall checkpoint, 50 trials per scene, executed",
+    "Table III: the on-policy recall checkpoint, executed",
     50,
     add_arguments,
     run,

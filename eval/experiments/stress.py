@@ -120,10 +120,11 @@ def run(ctx: Context) -> Outcome:
 
 EXPERIMENT = Experiment(
     "stress",
-    "§V-C stress test: the 2 farthest of 20 goals per scene, every planner, executed",
+    "§V-C stress test: the farthest goals per scene, every planner, executed",
     2,
     add_arguments,
     run,
+    trials_are="farthest goals per scene",
 )
 main = main_of(EXPERIMENT)
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -196,11 +197,13 @@ class MotionRecord:
         path: (n, 10) [rad]: a plan's path, or an execution's executed states.
         kind: ``"plan"`` or ``"execution"``.
         scene: The scene the record names ("" if none).
+        data: The whole record (`eval.record_file.record_system` finds its scene from it).
     """
 
     path: np.ndarray
     kind: str
     scene: str
+    data: dict[str, Any]
 
 
 def motion_path(file: str | Path) -> MotionRecord:
@@ -225,4 +228,4 @@ def motion_path(file: str | Path) -> MotionRecord:
     if kind == "plan" and not data.get("success", True):
         raise ArgumentError(src, f"holds an unsolved plan ({data.get('reason') or '?'})")
     path = record_states(data[key], key, src)
-    return MotionRecord(path, kind, str(data.get("scene") or ""))
+    return MotionRecord(path, kind, str(data.get("scene") or ""), data)
