@@ -127,10 +127,13 @@ def check_checker_options(checker: str | None, threshold: str | float | None) ->
 
 def learned_checker(checker: str | None, threshold: str | float | None, scene: str) -> Any:
     """The learned checker ``--checker`` and ``--threshold`` name (the F1 threshold by default),
-    checked against ``scene``; None without ``--checker``."""
+    checked against ``scene``; ``builtin`` is the one shipped for a built-in scene
+    (`learn.pretrained`); None without ``--checker``."""
     check_checker_options(checker, threshold)
     if checker is None:
         return None
     from learn.checker import LearnedChecker
+    from learn.pretrained import BUILTIN, pretrained_checkpoint
 
-    return LearnedChecker(checker, "f1" if threshold is None else threshold, scene=scene)
+    path = pretrained_checkpoint(scene) if checker == BUILTIN else checker
+    return LearnedChecker(path, "f1" if threshold is None else threshold, scene=scene)

@@ -25,6 +25,7 @@ from eval.experiments.trials import PLANNER_LABELS, digest, system_of
 from toolkit import ArgumentError, UnknownNameError
 
 SCENES = ("supine", "seated")
+OWN_SCENE = Path(__file__).resolve().parents[1] / "urdf" / "scenes" / "seated.toml"
 # compare on one scene: its seated OMPL plan of seed 1 executes for 46 s of simulated time (8 s)
 SCENES_RUN = {"compare": ("supine",)}
 # `m4c eval all` at a tiny size, for the experiments that need its built checkpoints
@@ -34,7 +35,8 @@ ALL = [
     "--time-limit", "5", "--workers", "1", "--no-progress",
     "--experiments", "analytical_50", "checker", "onpolicy_50",
 ]  # fmt: skip
-# the others, on the checker `all` built: compare executes every planner (MPPI with a short
+# the others, on the checker `all` built (compare on the checkers shipped, its default):
+# compare executes every planner (MPPI with a short
 # limit: its rows, not its successes); stress only plans; execute_50 without MPPI (compare has it)
 OTHERS = {
     "compare": [
@@ -116,7 +118,9 @@ def runs(tmp_path_factory, executor) -> Path:
     run_all(build_parser().parse_args(["eval", "all", "--out", str(out), *ALL]), executor)
     checker = str(out / "artefacts" / "checker.pt")
     for name, argv in OTHERS.items():
-        head = ["eval", name, "--out", str(out / name), "--checkpoint", checker, "--no-progress"]
+        head = ["eval", name, "--out", str(out / name), "--no-progress"]
+        if name != "compare":  # compare runs with its default: the checkers shipped
+            head += ["--checkpoint", checker]
         args = build_parser().parse_args([*head, *argv])
         run_experiment(experiment(name), args, executor)
     return out
@@ -385,7 +389,8 @@ def test_executor_arguments_are_checked():
         ["analytical_50", "--trials", "0"],
         ["analytical_50", "--address", "10.0.0.1:6379"],
         ["compare", "--checkpoint", "/nonexistent/checker.pt"],
-        ["compare", "--planners", "learned-filter"],
+        # a scene of one's own (here a copy of a built-in one by path): no checker is shipped
+        ["compare", "--planners", "learned-filter", "--scenes", str(OWN_SCENE)],
         ["compare", "--planners", "crrtc", "--disturbance", "earthquake"],
         ["onpolicy_50", "--checkpoint", "/nonexistent/op.pt"],
         ["checker", "--checkpoint", "/nonexistent/c.pt", "--data", "/nonexistent/d.npz"],

@@ -17,7 +17,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--planner", default="crrtc", help="any planner of m4c plan")
     p.add_argument("--projector", default="analytic", help="as for m4c plan")
     arg.add_time_limits(p, mppi=False)
-    p.add_argument("--checker", metavar="CHECKPOINT", help="learned checker (filter mode)")
+    p.add_argument(
+        "--checker",
+        metavar="CHECKPOINT",
+        help="learned checker (filter mode): a checkpoint, or builtin (shipped: supine, seated)",
+    )
     arg.add_threshold(p)
     p.add_argument(
         "--disturbance",

@@ -83,7 +83,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="time the path with toppra under the scene's [timing] limits (JSON: trajectory)",
     )
-    p.add_argument("--checker", metavar="CHECKPOINT", help="learned checker (from m4c train)")
+    p.add_argument(
+        "--checker",
+        metavar="CHECKPOINT",
+        help="learned checker: a checkpoint of m4c train, or builtin (shipped: supine, seated)",
+    )
     p.add_argument(
         "--checker-mode",
         choices=all_of("checker_modes"),
@@ -107,8 +111,13 @@ def _checker_summary(args: argparse.Namespace, checker: Any, mode: str, stats: d
             "analytic_rejected",
         )
     }
+    path = args.checker
+    if path == "builtin":  # the file shipped for the scene (learn.pretrained)
+        from learn.pretrained import pretrained_checkpoint
+
+        path = str(pretrained_checkpoint(checker.checkpoint.scene))
     return {
-        "checkpoint": args.checker,
+        "checkpoint": path,
         "mode": mode,
         "threshold": args.threshold if args.threshold is not None else "f1",
         "threshold_value": float(checker.threshold),

@@ -1,10 +1,11 @@
 """Table II: the planners on the same starts and goals, executed, beside the paper's numbers.
 
-    python -m eval.experiments.compare --checkpoint checker.pt --out results/compare
+    python -m eval.experiments.compare --out results/compare
     m4c eval compare --trials 5 --checkpoint checker.pt --out results/compare
 
-Rows: analytical Constraint-RRTConnect, the learned-filter C-RRTConnect (``--checkpoint``, at the
-F1 threshold as in the paper), MPPI, and OMPL's Atlas RRTConnect (not in the paper: the strongest
+Rows: analytical Constraint-RRTConnect, the learned-filter C-RRTConnect (``--checkpoint``, by
+default the checker shipped for the built-in scene, `learn.pretrained`; at the F1 threshold as in
+the paper), MPPI, and OMPL's Atlas RRTConnect (not in the paper: the strongest
 peer we measured), and the two C-RRTConnect rows again in the paper's configuration on our code
 (``crrtc-paper``, ``learned-filter-paper``: steering in the robot's joints with the handshake IK),
 and MPPI again on the trials whose goals the original's goal filter admits (``mppi-paper``,

@@ -93,7 +93,9 @@ def add_planner_arguments(p: argparse.ArgumentParser, planners: Sequence[str]) -
 def checkpoints_by_scene(
     specs: Sequence[str] | None, scenes: Sequence[str], needed: bool, flag: str = "--checkpoint"
 ) -> dict[str, str]:
-    """``{scene argument: checkpoint path}`` from ``PATH`` (every scene) and ``SCENE=PATH``.
+    """``{scene argument: checkpoint path}`` from ``PATH`` (every scene) and ``SCENE=PATH``; a
+    built-in scene without one takes the checker shipped for it (`learn.pretrained`) where
+    ``needed``.
 
     Raises:
         ArgumentError: a missing file, a scene not run, or no checkpoint for a scene that needs one.
@@ -110,8 +112,18 @@ def checkpoints_by_scene(
         for s in targets:
             out[s] = path
     missing = [s for s in scenes if s not in out]
+    if needed and missing:  # the checker shipped for a built-in scene (learn.pretrained)
+        from learn.pretrained import PRETRAINED_SCENES, pretrained_checkpoint
+
+        for s in [s for s in missing if names[s] in PRETRAINED_SCENES and s == names[s]]:
+            out[s] = str(pretrained_checkpoint(names[s]))
+        missing = [s for s in scenes if s not in out]
     if needed and missing:
-        raise ArgumentError(flag, f"needed (learned-filter planner) for {', '.join(missing)}")
+        raise ArgumentError(
+            flag,
+            f"needed (learned-filter planner) for {', '.join(missing)}: no checker is shipped "
+            "for a scene of one's own",
+        )
     return out
 
 
