@@ -29,8 +29,10 @@ iterations goes on as a bidirectional weighted A* over a lattice of arm angles
 (`planners.lattice`), whose edges are chart edges. Random trees rarely thread a passage a few
 lattice steps wide; a search that fills the region around its roots walks through it. Counting
 iterations, not seconds, keeps "same seed, same plan" on any machine; queries solved in fewer
-iterations are planned as without it. The lattice draws no samples, so the ``filter`` and
-``bias`` checker modes take no part in it; ``learned`` judges its edges as any others.
+iterations are planned as without it. A lattice side that runs out of states proves that no path
+exists at the lattice's resolution: the search ends there, with reason `UNREACHABLE`
+(``lattice_exhaustion_answers``). The lattice draws no samples, so the ``filter`` and ``bias``
+checker modes take no part in it; ``learned`` judges its edges as any others.
 
 Steering also stops at the search's time limit, so that the search ends within one projection of
 it (a connection toward a far target can otherwise run for seconds of short projected steps).
@@ -58,6 +60,7 @@ from toolkit.projectors import AnalyticProjector, Projector
 from toolkit.validity import MemoizedValidity, ValidityChecker
 
 TWO_PI = 2.0 * np.pi
+UNREACHABLE = "unreachable at this resolution"  # the lattice stage proved no path at its step
 STEER_NAMES: tuple[str, ...] = ("chart", "joint")
 SAMPLER_NAMES: tuple[str, ...] = ("human", "robot")
 EDGE_CHECKS: tuple[str, ...] = ("single", "batched")
@@ -84,11 +87,15 @@ class CRRTConnectOptions:
             ``batched`` (chunks of waypoints in one batch); the same plans either way.
         lattice_after_iterations: With ``chart`` steering, a search still unsolved after this
             many iterations (about 0.3-1 s here) goes on as a bidirectional A* over a lattice of
-            arm angles (`planners.lattice`) for the rest of its time limit; None never does. If
-            the lattice runs out of states first, the trees grow again. Joint steering ignores
-            the three ``lattice_*`` settings.
+            arm angles (`planners.lattice`) for the rest of its time limit; None never does.
+            Joint steering ignores the ``lattice_*`` settings.
         lattice_step_rad: The lattice's spacing [rad].
         lattice_weight: The lattice search's heuristic weight (>= 1; 1 is plain A*).
+        lattice_exhaustion_answers: When a side of the lattice search runs out of states, it
+            has reached every lattice state it can without meeting the other: the search ends
+            at once, unsolved, with reason "unreachable at this resolution" (and the explored
+            share and the step in its stats). False lets the random trees grow again for the
+            rest of the time limit (they may thread a passage narrower than a step).
     """
 
     sampler: str = "human"
@@ -104,6 +111,7 @@ class CRRTConnectOptions:
     lattice_after_iterations: int | None = 300
     lattice_step_rad: float = math.radians(15.0)
     lattice_weight: float = 1.5
+    lattice_exhaustion_answers: bool = True
 
     def __post_init__(self) -> None:
         if self.edge_check not in EDGE_CHECKS:
@@ -441,7 +449,7 @@ class CRRTConnect:
                 lattice_at = None
                 found = self._lattice(start, goals, trees, it)
                 if found is not None:
-                    return found
+                    return found  # a path, or the answer that there is none at this resolution
                 continue
             it += 1
             if self.options.root_bias > 0.0 and rng.random() < self.options.root_bias:
@@ -500,7 +508,22 @@ class CRRTConnect:
             "lattice_time_s": time.perf_counter() - t0,
             "lattice_exhausted": float(found.exhausted),
             "lattice_solved": float(found.goal_index >= 0),
+            "lattice_step_rad": float(self.options.lattice_step_rad),
         }
+        if found.exhausted:
+            self._lattice_stats["lattice_explored_share"] = found.explored_share
+        if found.exhausted and self.options.lattice_exhaustion_answers:
+            deg = math.degrees(self.options.lattice_step_rad)
+            side = found.exhausted_side
+            n = found.states[0 if side == "start" else 1]
+            far = "goal" if side == "start" else "start"
+            reason = (
+                f"{UNREACHABLE}: from the {side}, the {deg:g} degree lattice reaches {n} states "
+                f"({100 * found.explored_share:.1f} % of its points) and no {far} (a finer "
+                "lattice_step_rad, or lattice_exhaustion_answers=False for the random trees, may "
+                "find a passage narrower than a step)"
+            )
+            return self._result(False, [], reason, trees, it)
         if found.goal_index < 0:
             return None
         return self._result(True, list(found.path), "", trees, it)

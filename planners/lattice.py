@@ -87,7 +87,12 @@ class LatticeResult:
         states: Search states (lattice point and `robot_label`) reached by the start and the goal
             side.
         edges: Chart edges tried.
-        exhausted: True when both open lists ran empty (no path at this resolution).
+        exhausted: True when a side's open list ran empty without meeting the other: every
+            state that side can reach on the lattice was expanded, so no path joins the start
+            to a goal at this resolution (on the start's branch and posture).
+        exhausted_side: ``"start"`` or ``"goal"``, the side that ran out ("" if none).
+        explored_share: Share of the lattice's points (inside the arm's range of motion) that
+            the exhausted side reached (NaN if none ran out).
     """
 
     path: np.ndarray
@@ -95,6 +100,8 @@ class LatticeResult:
     states: tuple[int, int]
     edges: int
     exhausted: bool
+    exhausted_side: str = ""
+    explored_share: float = math.nan
 
 
 Join = Callable[[list[np.ndarray], list[np.ndarray], np.ndarray, bool], "list[np.ndarray] | None"]
@@ -222,11 +229,10 @@ class LatticeSearch:
         sides = (_Side([start], goals[0][6:]), _Side(list(goals), start[6:]))
         for side in sides:
             self._attach(side)
-        while not out_of_time() and (sides[0].heap or sides[1].heap):
+        # a side whose open list runs empty has reached all it can: no path at this resolution
+        while not out_of_time() and sides[0].heap and sides[1].heap:
             me = turn % 2  # the sides take turns
             turn += 1
-            if not sides[me].heap:
-                continue
             side, other = sides[me], sides[1 - me]
             key = heapq.heappop(side.heap)[2]
             if key in side.closed:
@@ -259,8 +265,8 @@ class LatticeSearch:
                         return found
                 if out_of_time():
                     break
-        exhausted = not sides[0].heap and not sides[1].heap
-        return self._outcome(np.empty((0, 10)), -1, sides, exhausted)
+        empty = [name for name, side in zip(("start", "goal"), sides, strict=True) if not side.heap]
+        return self._outcome(np.empty((0, 10)), -1, sides, empty[0] if empty else "")
 
     def _to_other_roots(
         self, sides: tuple[_Side, _Side], me: int, key: Key
@@ -310,10 +316,22 @@ class LatticeSearch:
             goal_index = other_root
         else:
             goal_index = sides[1].root_of(other_key)
-        return self._outcome(np.array(path), goal_index, sides, False)
+        return self._outcome(np.array(path), goal_index, sides)
 
     def _outcome(
-        self, path: np.ndarray, goal_index: int, sides: tuple[_Side, _Side], exhausted: bool
+        self, path: np.ndarray, goal_index: int, sides: tuple[_Side, _Side], exhausted: str = ""
     ) -> LatticeResult:
         states = (len(sides[0].states), len(sides[1].states))
-        return LatticeResult(path, goal_index, states, self.edges_tried, exhausted)
+        share = math.nan
+        if exhausted:
+            side = sides[0] if exhausted == "start" else sides[1]
+            share = len({key[:4] for key in side.states}) / self.points()
+        return LatticeResult(
+            path, goal_index, states, self.edges_tried, bool(exhausted), exhausted, share
+        )
+
+    def points(self) -> int:
+        """Lattice points inside the arm's range of motion (anchored at the last start)."""
+        lo = np.ceil((self._lower - self._origin) / self.step_rad - 1e-9)
+        hi = np.floor((self._upper - self._origin) / self.step_rad + 1e-9)
+        return int(np.prod(np.maximum(hi - lo + 1, 0)))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +13,8 @@ import pytest
 from eval.bench import plan as bench_plan
 from planners import CRRTConnectOptions, plan, sample_goal
 from planners.lattice import ROOT, LatticeSearch, _Side
-from toolkit import JOINT_NAMES, ArgumentError, export_urdf
+from toolkit import JOINT_NAMES, ArgumentError, CoupledSystem, export_urdf
+from toolkit.scene import parse_scene
 
 STEP = 0.05  # toy waypoint step [rad]
 LOWER = np.r_[np.zeros(6), -0.2, -1.0, -0.4, -0.4]
@@ -232,11 +234,16 @@ def test_plans_through_the_lattice_stage_are_certified(scene, request, tmp_path,
         assert all(system.validity.is_valid(x).valid for x in r.path)
 
 
-def test_the_trees_grow_again_when_the_lattice_runs_out(supine):
-    """A lattice too coarse for the query runs out of states; the random trees then solve it."""
+def test_the_trees_grow_again_when_the_lattice_runs_out_if_asked(supine):
+    """A lattice too coarse for the query runs out of states: by default that is the answer
+    ("unreachable at this resolution", said as such); asked to, the random trees solve it."""
     start = supine.rest_state()
     goal = sample_goal(supine, np.random.default_rng(9))
     opts = CRRTConnectOptions(lattice_after_iterations=0, try_direct=False, lattice_step_rad=2.0)
+    r = plan(supine, start, goal, seed=2, options=opts, time_limit_s=10.0)
+    assert not r.success and r.reason.startswith("unreachable at this resolution")
+    assert "114.592 degree lattice" in r.reason and r.stats["lattice_step_rad"] == 2.0
+    opts = dataclasses.replace(opts, lattice_exhaustion_answers=False)
     r = plan(supine, start, goal, seed=2, options=opts, time_limit_s=10.0)
     assert r.success, r.reason
     assert r.stats["lattice_exhausted"] == 1.0 and r.stats["iterations"] >= 1
@@ -278,3 +285,49 @@ def test_bench_lattice_reports_each_spacing_and_refuses_bad_input(tmp_path, caps
             bench_lattice.main(bad)
         assert exc.value.code == 2
     assert "Traceback" not in capsys.readouterr().err
+
+
+def _walled_scene() -> CoupledSystem:
+    """The supine scene with the shoulder held to 2 degrees on each axis (so the chart is the
+    elbow's flexion, less than a lattice step wide on the others) and a ball where the forearm
+    passes at 30-50 degrees of flexion: the rest pose (60 degrees) and 20 degrees are walled
+    apart."""
+    text = (Path(__file__).resolve().parents[1] / "urdf" / "scenes" / "supine.toml").read_text()
+    for old, new in (
+        ("shoulder_flexion = [-60.0, 180.0]", "shoulder_flexion = [-1.0, 1.0]"),
+        ("shoulder_abduction = [-30.0, 180.0]", "shoulder_abduction = [19.0, 21.0]"),
+        ("shoulder_external_rotation = [-70.0, 90.0]", "shoulder_external_rotation = [-1.0, 1.0]"),
+    ):
+        assert old in text
+        text = text.replace(old, new)
+    ball = (
+        '[[obstacles]]\nname = "wall"\nkind = "furniture"\nshape = "sphere"\nradius_m = 0.05\n'
+        "xyz_m = [-0.3731, 0.2667, 0.7271]\nrpy_deg = [0.0, 0.0, 0.0]\n\n[tolerances]"
+    )
+    return CoupledSystem(parse_scene(text.replace("[tolerances]", ball, 1), source="walled"))
+
+
+def _at_elbow(system: CoupledSystem, deg: float) -> np.ndarray:
+    x = system.rest_state().copy()
+    x[9] = math.radians(deg)
+    r = system.projector("analytic").project(x)
+    assert r.success
+    return r.x
+
+
+def test_a_walled_off_goal_is_answered_not_timed_out():
+    system = _walled_scene()
+    start, goal = system.rest_state(), _at_elbow(system, 20.0)
+    assert system.validity.is_valid(start) and system.validity.is_valid(goal)
+    # independently: the elbow's way from 60 to 20 degrees passes through the ball
+    blocked = [d for d in range(20, 61) if not system.validity.is_valid(_at_elbow(system, d))]
+    assert blocked and 40 in blocked
+    r = plan(system, start, goal, seed=1, time_limit_s=30.0)
+    assert not r.success and r.reason.startswith("unreachable at this resolution"), r.reason
+    assert r.planning_time_s < 15.0  # the answer, not the time limit
+    assert r.stats["lattice_exhausted"] == 1.0 and 0.0 < r.stats["lattice_explored_share"] <= 1.0
+    assert r.stats["lattice_step_rad"] == pytest.approx(math.radians(15.0))
+    # the random trees alone find nothing either: they run out the limit
+    trees = CRRTConnectOptions(lattice_exhaustion_answers=False)
+    r = plan(system, start, goal, seed=1, options=trees, time_limit_s=1.0)
+    assert not r.success and "time limit" in r.reason
