@@ -331,3 +331,21 @@ def test_a_walled_off_goal_is_answered_not_timed_out():
     trees = CRRTConnectOptions(lattice_exhaustion_answers=False)
     r = plan(system, start, goal, seed=1, options=trees, time_limit_s=1.0)
     assert not r.success and "time limit" in r.reason
+
+
+def test_bench_plan_vs_ompl_compares_both_on_the_same_queries(tmp_path, capsys):
+    out = tmp_path / "vs.json"
+    argv = ["--vs-ompl", "--scene", "supine", "--trials", "2", "--time-limit", "5", "--no-progress"]
+    assert bench_plan.main([*argv, "--json", str(out)]) == 0
+    (row,) = json.loads(out.read_text())["vs_ompl"]
+    assert row["goal_seeds"] == [7000, 7001]
+    assert row["ours"]["variant"] == "crrtc/chart/analytic"
+    assert row["ompl"]["variant"] == "RRTConnect/atlas/dls"
+    for side in ("ours", "ompl"):
+        assert len(row[side]["times_s"]) == 2
+        assert row[side]["median_s"] == pytest.approx(float(np.median(row[side]["times_s"])))
+    assert row["ratio_of_medians"] == pytest.approx(
+        row["ompl"]["median_s"] / row["ours"]["median_s"]
+    )
+    table = capsys.readouterr().out
+    assert "| supine | " in table and "ratio of medians" in table and "commit" in table

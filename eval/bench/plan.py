@@ -4,6 +4,7 @@
     python -m eval.bench.plan --scene all --trials 10 --variants all --json bench.json
     python -m eval.bench.plan --scene all --trials 50 --edge-check both
     python -m eval.bench.plan --scene SCENE.toml --trials 50 --lattice both
+    python -m eval.bench.plan --vs-ompl --trials 50    # ours against OMPL's Atlas RRTConnect
 
 Each trial plans from the scene's rest pose to a goal drawn by `planners.sample_goal` with the
 trial's own seed, so every variant sees the same queries. Projection statistics come from random
@@ -19,6 +20,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
+import platform
 import sys
 import time
 from dataclasses import dataclass
@@ -55,6 +58,7 @@ class Variant:
 
 
 DEFAULT_VARIANTS = (Variant("crrtc", "chart", "analytic"),)
+GOAL_SEED = 1000
 ALL_VARIANTS = (
     Variant("crrtc", "chart", "analytic"),
     Variant("crrtc", "chart", "analytic", sampler="robot"),
@@ -179,6 +183,87 @@ def run_variant(
     }
 
 
+OMPL_PEER = Variant("RRTConnect", "atlas", "dls")  # the strongest peer we measured
+
+
+def vs_ompl(
+    system: CoupledSystem, trials: int, goal_seed: int, time_limit_s: float, progress: bool
+) -> dict:
+    """Our default planner and OMPL's RRTConnect on its Atlas space (DLS projector) on the same
+    queries (rest pose to goal seed ``goal_seed + i``, planner seed ``i``), alternating which
+    runs first, in this process; one row with both sides' successes, medians and the ratio.
+
+    Medians are over every query, an unsolved one at the time it took (its limit, at most)."""
+    start = system.rest_state()
+    times: dict[str, list[float]] = {"ours": [], "ompl": []}
+    solved: dict[str, list[bool]] = {"ours": [], "ompl": []}
+    for i in tqdm(
+        range(trials), desc=f"{system.scene.name} vs OMPL", disable=not progress, file=sys.stderr
+    ):
+        goal = sample_goal(system, np.random.default_rng(goal_seed + i))
+        order = ("ours", "ompl") if i % 2 == 0 else ("ompl", "ours")
+        for who in order:
+            v = DEFAULT_VARIANTS[0] if who == "ours" else OMPL_PEER
+            r = plan(
+                system,
+                start,
+                goal,
+                planner=v.planner,
+                space=v.space,
+                projector=v.projector,
+                time_limit_s=time_limit_s,
+                seed=i,
+            )
+            times[who].append(r.planning_time_s)
+            solved[who].append(bool(r.success))
+    both = [a and b for a, b in zip(solved["ours"], solved["ompl"], strict=True)]
+    row = {
+        "scene": system.scene.name,
+        "trials": trials,
+        "goal_seeds": [goal_seed, goal_seed + trials - 1],
+    }
+    for who in ("ours", "ompl"):
+        t = np.array(times[who])
+        row[who] = {
+            "variant": (DEFAULT_VARIANTS[0] if who == "ours" else OMPL_PEER).label,
+            "solved": int(sum(solved[who])),
+            "median_s": float(np.median(t)),
+            "p95_s": float(np.percentile(t, 95)),
+            "median_both_solved_s": float(np.median(t[both])) if any(both) else float("nan"),
+            "times_s": t.tolist(),
+            "solved_each": solved[who],
+        }
+    row["ratio_of_medians"] = row["ompl"]["median_s"] / row["ours"]["median_s"]
+    return row
+
+
+def format_vs_ompl(rows: list[dict], time_limit_s: float) -> str:
+    """The comparison as a Markdown table."""
+    from eval.provenance import version_text
+
+    lines = [
+        "| scene | ours: solved, median, p95 | OMPL Atlas RRTConnect: solved, median, p95 | "
+        "ratio of medians |",
+        "|---|---|---|---|",
+    ]
+    for r in rows:
+        o, p = r["ours"], r["ompl"]
+        lines.append(
+            f"| {r['scene']} | {o['solved']}/{r['trials']}, {o['median_s'] * 1e3:.0f} ms, "
+            f"{o['p95_s'] * 1e3:.0f} ms | {p['solved']}/{r['trials']}, "
+            f"{p['median_s'] * 1e3:.0f} ms, {p['p95_s'] * 1e3:.0f} ms | "
+            f"{r['ratio_of_medians']:.1f}x |"
+        )
+    seeds = rows[0]["goal_seeds"] if rows else [0, 0]
+    lines.append(
+        f"\nGoals `sample_goal` seeds {seeds[0]}-{seeds[1]} from the rest pose, {time_limit_s:g} s "
+        f"limit, the two planners alternating in one run; medians over every query. "
+        f"m4c {version_text()}, Python {platform.python_version()}, {platform.machine()}, "
+        f"{os.cpu_count()} CPUs."
+    )
+    return "\n".join(lines)
+
+
 def format_table(rows: list[dict], proj: list[dict]) -> str:
     """The benchmark as two plain-text tables."""
     head = (
@@ -220,7 +305,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--trials", type=int, default=50)
     ap.add_argument("--variants", choices=("default", "all"), default="default")
     ap.add_argument("--time-limit", type=float, default=10.0, help="per query [s]")
-    ap.add_argument("--goal-seed", type=int, default=1000, help="goal i uses seed goal_seed + i")
+    ap.add_argument(
+        "--goal-seed", type=int, default=GOAL_SEED, help="goal i uses seed goal_seed + i"
+    )
     ap.add_argument(
         "--seed-offset", type=int, default=0, help="trial i plans with planner seed offset + i"
     )
@@ -239,6 +326,12 @@ def main(argv: list[str] | None = None) -> int:
         help="crrtc's lattice stage for chart steering (planners.lattice): on (default), off, or "
         "both (every chart variant twice)",
     )
+    ap.add_argument(
+        "--vs-ompl",
+        action="store_true",
+        help="only the comparison of our default planner with OMPL's Atlas RRTConnect on the "
+        "same queries (default goal seeds 7000 on, as in the README), as a Markdown table",
+    )
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     if args.trials < 1:
@@ -249,6 +342,17 @@ def main(argv: list[str] | None = None) -> int:
         except ToolkitError as exc:
             ap.error(str(exc))
     scenes = ["supine", "seated"] if args.scene == "all" else [args.scene]
+    if args.vs_ompl:
+        goal_seed = 7000 if args.goal_seed == GOAL_SEED else args.goal_seed
+        rows = [
+            vs_ompl(CoupledSystem(n), args.trials, goal_seed, args.time_limit, not args.no_progress)
+            for n in scenes
+        ]
+        print(format_vs_ompl(rows, args.time_limit))
+        if args.json:
+            out = {"vs_ompl": rows, "args": vars(args)}
+            write_atomic(args.json, json.dumps(out, indent=2), "--json")
+        return 0
     variants = DEFAULT_VARIANTS if args.variants == "default" else ALL_VARIANTS
     checks = EDGE_CHECKS if args.edge_check == "both" else (args.edge_check,)
     variants = tuple(
