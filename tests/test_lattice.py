@@ -349,3 +349,12 @@ def test_bench_plan_vs_ompl_compares_both_on_the_same_queries(tmp_path, capsys):
     )
     table = capsys.readouterr().out
     assert "| supine | " in table and "ratio of medians" in table and "commit" in table
+
+
+def test_bench_plan_profile_names_where_the_time_goes(capsys):
+    assert bench_plan.main(["--profile", "--scene", "seated", "--trials", "2"]) == 0
+    rows = capsys.readouterr().out.splitlines()
+    shares = {r.split("|")[1].strip(): float(r.split("|")[2].strip(" %")) for r in rows[2:]}
+    assert shares["plan, in all"] == 100
+    assert 0 < shares["chart steering"] <= 100 and 0 < shares["validity tests"] <= 100
+    assert shares["of them: collision test"] <= shares["validity tests"]

@@ -237,6 +237,64 @@ def vs_ompl(
     return row
 
 
+# where the default planner's time goes: (what, module path ending, function name)
+PROFILED = (
+    ("plan, in all", "planners/plan.py", "plan"),
+    ("chart steering", "planners/crrtc.py", "_steer_chart"),
+    ("the robot's IK for the arm (analytic projector)", "projectors/analytic.py", "robot_for_arm"),
+    ("validity tests", "toolkit/validity.py", "is_valid"),
+    ("of them: collision test", "toolkit/model.py", "first_collision"),
+    ("certification of the returned path", "planners/result.py", "certify_path"),
+    ("goal alternatives (other postures)", "planners/plan.py", "goal_alternatives"),
+)
+
+
+def profile(system: CoupledSystem, trials: int, goal_seed: int, time_limit_s: float) -> dict:
+    """cProfile of the default planner over ``trials`` queries: the cumulative time of each of
+    `PROFILED` and its share of planning (the profiler's overhead included)."""
+    import cProfile
+    import pstats
+
+    start = system.rest_state()
+    goals = [sample_goal(system, np.random.default_rng(goal_seed + i)) for i in range(trials)]
+    plan(system, start, goals[0], seed=0, time_limit_s=time_limit_s)  # warm, outside the clock
+    prof = cProfile.Profile()
+    prof.enable()
+    for i, goal in enumerate(goals):
+        plan(system, start, goal, seed=i, time_limit_s=time_limit_s)
+    prof.disable()
+    stats = pstats.Stats(prof).stats  # (file, line, name) -> (cc, nc, tottime, cumtime, callers)
+    cum: dict[str, float] = {}
+    for what, path, name in PROFILED:
+        # the outermost of same-named functions of one module (a memo around the test)
+        cum[what] = max(
+            (
+                v[3]
+                for (file, _, func), v in stats.items()
+                if func == name and file.replace("\\", "/").endswith(path)
+            ),
+            default=0.0,
+        )
+    total = cum["plan, in all"]
+    return {
+        "scene": system.scene.name,
+        "trials": trials,
+        "total_s": total,
+        "functions": [
+            {"what": w, "s": t, "share": t / total if total else 0.0} for w, t in cum.items()
+        ],
+    }
+
+
+def format_profile(rows: list[dict]) -> str:
+    lines = ["| where the time goes | " + " | ".join(r["scene"] for r in rows) + " |"]
+    lines.append("|---|" + "---|" * len(rows))
+    for k, (what, _, _) in enumerate(PROFILED):
+        cells = [f"{100 * r['functions'][k]['share']:.0f} %" for r in rows]
+        lines.append(f"| {what} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def format_vs_ompl(rows: list[dict], time_limit_s: float) -> str:
     """The comparison as a Markdown table."""
     from eval.provenance import version_text
@@ -332,6 +390,12 @@ def main(argv: list[str] | None = None) -> int:
         help="only the comparison of our default planner with OMPL's Atlas RRTConnect on the "
         "same queries (default goal seeds 7000 on, as in the README), as a Markdown table",
     )
+    ap.add_argument(
+        "--profile",
+        action="store_true",
+        help="only profile the default planner on the queries (cProfile): the share of planning "
+        "time in steering, IK, validity, collision and certification",
+    )
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     if args.trials < 1:
@@ -342,6 +406,13 @@ def main(argv: list[str] | None = None) -> int:
         except ToolkitError as exc:
             ap.error(str(exc))
     scenes = ["supine", "seated"] if args.scene == "all" else [args.scene]
+    if args.profile:
+        goal_seed = 7000 if args.goal_seed == GOAL_SEED else args.goal_seed
+        rows = [profile(CoupledSystem(n), args.trials, goal_seed, args.time_limit) for n in scenes]
+        print(format_profile(rows))
+        if args.json:
+            write_atomic(args.json, json.dumps({"profile": rows, "args": vars(args)}, indent=2))
+        return 0
     if args.vs_ompl:
         goal_seed = 7000 if args.goal_seed == GOAL_SEED else args.goal_seed
         rows = [
