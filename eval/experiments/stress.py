@@ -52,7 +52,13 @@ def candidates(scene: str, n: int, seed: int) -> list[dict[str, Any]]:
 def run(ctx: Context) -> Outcome:
     from eval.experiments import paper
     from eval.experiments.compare import trials_of
-    from eval.experiments.comparison import Column, comparison_plots, comparison_table, summarize
+    from eval.experiments.comparison import (
+        Column,
+        comparison_plots,
+        comparison_table,
+        summarize,
+        with_derived_rows,
+    )
     from eval.experiments.tables import describe
     from eval.experiments.trials import paper_row, preload, run_trial, uses_checker
     from toolkit import ArgumentError
@@ -69,7 +75,8 @@ def run(ctx: Context) -> Outcome:
     trials = trials_of(a, goals)
     preload(execute=not a.plan_only, checker=any(map(uses_checker, a.planners)))
     records = ctx.map(run_trial, trials, desc="stress")
-    rows = summarize(records, KEYS)
+    run_rows = summarize(records, KEYS)
+    rows = with_derived_rows(run_rows, records, KEYS)  # mppi-paper: the original's goal filter
 
     def ref(row: dict) -> dict | None:
         entry = paper.STRESS.get((paper_row(row["planner"]), row["scene"]))
@@ -106,7 +113,7 @@ def run(ctx: Context) -> Outcome:
         )
     table += "\n\nFar goals:\n\n" + "\n".join(lines)
     success = "initial_plan_success" if a.plan_only else "task_success"
-    plot_fns = comparison_plots(records, rows, KEYS, ref, success, "stress (far goals)")
+    plot_fns = comparison_plots(records, run_rows, KEYS, ref, success, "stress (far goals)")
     extra = {
         "candidates": [
             {k: c[k] for k in ("scene", "seed", "rank", "displacement_m")}
