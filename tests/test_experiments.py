@@ -63,7 +63,7 @@ PLANNERS_RUN = {
         "learned-filter-paper",
     ),
     "stress": ("crrtc", "learned-filter"),
-    "onpolicy_50": ("learned-filter",),
+    "onpolicy_50": ("learned-filter", "learned-filter-paper"),
     "execute_50": ("crrtc",),
 }
 PLOTS = {

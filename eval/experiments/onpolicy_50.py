@@ -7,7 +7,10 @@ The checkpoint is the one ``python -m eval.experiments.onpolicy`` retrains on ha
 states (``--checkpoint PATH`` for every scene, ``SCENE=PATH`` for one), used at its
 recall-calibrated threshold. Trial ``i``: the goal and seed ``SEED + i``, executed under
 ``--disturbance`` (default ``tremor``): task success, initial-plan success and time, grasp move
-distance.
+distance. The same trials run again in the paper's configuration with the same checkpoint
+(``learned-filter-paper``: steering in the robot's joints, each step projected by the handshake
+IK), so that a difference from the paper splits into the configuration's share and the rest;
+``--no-paper-configuration`` leaves that row out.
 """
 
 from __future__ import annotations
@@ -26,6 +29,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     arg.add_threshold(p, default="recall")
     arg.add_time_limits(p, mppi=False)
+    p.add_argument(
+        "--paper-configuration",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="also run the same trials in the paper's configuration (learned-filter-paper)",
+    )
     p.add_argument("--disturbance", help="execution disturbance (default: tremor)")
     p.add_argument("--plan-only", action="store_true", help="plan without executing")
 
@@ -46,18 +55,22 @@ def run(ctx: Context) -> Outcome:
     if not a.plan_only:
         check_disturbances([a.disturbance] if a.disturbance else [])
     ckpt = checkpoints_by_scene(a.checkpoint, a.scenes, True)
+    labels = (
+        ("learned-filter", "learned-filter-paper") if a.paper_configuration else ("learned-filter",)
+    )
     trials = [
         Trial(
             i,
             scene,
             a.seed + i,
-            "learned-filter",
+            label,
             execute=not a.plan_only,
             disturbance=a.disturbance,
             checker=ckpt[scene],
             threshold=a.threshold,
             time_limit_s=a.time_limit,
         )
+        for label in labels
         for scene in a.scenes
         for i in range(a.trials)
     ]
