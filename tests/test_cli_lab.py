@@ -76,10 +76,10 @@ def test_writing_to_a_pipe_or_a_link_replaces_neither(tmp_path, capsys):
     fifo = tmp_path / "fifo"
     os.mkfifo(fifo)
     got: list[bytes] = []
-    reader = threading.Thread(target=lambda: got.append(fifo.read_bytes()))
+    reader = threading.Thread(target=lambda: got.append(fifo.read_bytes()), daemon=True)
     reader.start()
     assert main([*argv[:-1], str(fifo)]) == 0
-    reader.join(timeout=30)
+    reader.join(timeout=10)
     assert got and got[0] == target.read_bytes()
     assert fifo.is_fifo()
     capsys.readouterr()
