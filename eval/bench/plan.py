@@ -30,7 +30,7 @@ import numpy as np
 from tqdm import tqdm
 
 from eval.output import check_output_path, write_atomic
-from planners import CRRTConnectOptions, plan, sample_goal
+from planners import CRRTConnectOptions, PlanResult, plan, sample_goal
 from planners.crrtc import EDGE_CHECKS
 from toolkit import PROJECTOR_NAMES, CoupledSystem
 from toolkit.batched_validity import batched_validity
@@ -56,9 +56,42 @@ class Variant:
         extra += "" if self.lattice or self.space != "chart" else "/no-lattice"
         return f"{self.planner}/{self.space}/{self.projector}{extra}"
 
+    def plan(
+        self,
+        system: CoupledSystem,
+        start: np.ndarray,
+        goal: np.ndarray,
+        time_limit_s: float,
+        seed: int,
+    ) -> PlanResult:
+        """`planners.plan` of one query in this configuration."""
+        options = (
+            CRRTConnectOptions(
+                sampler=self.sampler,
+                edge_check=self.edge_check,
+                lattice_after_iterations=(
+                    CRRTConnectOptions.lattice_after_iterations if self.lattice else None
+                ),
+            )
+            if self.planner == "crrtc"
+            else None
+        )
+        return plan(
+            system,
+            start,
+            goal,
+            planner=self.planner,
+            space=self.space,
+            projector=self.projector,
+            time_limit_s=time_limit_s,
+            seed=seed,
+            options=options,
+        )
+
 
 DEFAULT_VARIANTS = (Variant("crrtc", "chart", "analytic"),)
-GOAL_SEED = 1000
+GOAL_SEED = 1000  # the variants' first goal seed
+GOAL_SEED_VS_OMPL = 7000  # --vs-ompl's and --profile's (the README's comparison)
 ALL_VARIANTS = (
     Variant("crrtc", "chart", "analytic"),
     Variant("crrtc", "chart", "analytic", sampler="robot"),
@@ -126,17 +159,6 @@ def run_variant(
     """
     start = system.rest_state()
     times, ok, calls, succ, pos, rot, unsolved = [], 0, 0, 0, [], [], []
-    options = (
-        CRRTConnectOptions(
-            sampler=variant.sampler,
-            edge_check=variant.edge_check,
-            lattice_after_iterations=(
-                CRRTConnectOptions.lattice_after_iterations if variant.lattice else None
-            ),
-        )
-        if variant.planner == "crrtc"
-        else None
-    )
     for i in tqdm(
         range(trials),
         desc=f"{system.scene.name} {variant.label}",
@@ -145,17 +167,7 @@ def run_variant(
         leave=False,
     ):
         goal = sample_goal(system, np.random.default_rng(goal_seed + i))
-        r = plan(
-            system,
-            start,
-            goal,
-            planner=variant.planner,
-            space=variant.space,
-            projector=variant.projector,
-            time_limit_s=time_limit_s,
-            seed=seed_offset + i,
-            options=options,
-        )
+        r = variant.plan(system, start, goal, time_limit_s, seed_offset + i)
         times.append(r.planning_time_s)
         ok += r.success
         if not r.success:
@@ -204,16 +216,7 @@ def vs_ompl(
         order = ("ours", "ompl") if i % 2 == 0 else ("ompl", "ours")
         for who in order:
             v = DEFAULT_VARIANTS[0] if who == "ours" else OMPL_PEER
-            r = plan(
-                system,
-                start,
-                goal,
-                planner=v.planner,
-                space=v.space,
-                projector=v.projector,
-                time_limit_s=time_limit_s,
-                seed=i,
-            )
+            r = v.plan(system, start, goal, time_limit_s, i)
             times[who].append(r.planning_time_s)
             solved[who].append(bool(r.success))
     both = [a and b for a, b in zip(solved["ours"], solved["ompl"], strict=True)]
@@ -364,7 +367,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--variants", choices=("default", "all"), default="default")
     ap.add_argument("--time-limit", type=float, default=10.0, help="per query [s]")
     ap.add_argument(
-        "--goal-seed", type=int, default=GOAL_SEED, help="goal i uses seed goal_seed + i"
+        "--goal-seed",
+        type=int,
+        help=f"goal i uses seed goal_seed + i (default {GOAL_SEED}; with --vs-ompl or "
+        f"--profile, {GOAL_SEED_VS_OMPL})",
     )
     ap.add_argument(
         "--seed-offset", type=int, default=0, help="trial i plans with planner seed offset + i"
@@ -407,23 +413,29 @@ def main(argv: list[str] | None = None) -> int:
             ap.error(str(exc))
     scenes = ["supine", "seated"] if args.scene == "all" else [args.scene]
     if args.profile:
-        goal_seed = 7000 if args.goal_seed == GOAL_SEED else args.goal_seed
+        goal_seed = GOAL_SEED_VS_OMPL if args.goal_seed is None else args.goal_seed
         rows = [profile(CoupledSystem(n), args.trials, goal_seed, args.time_limit) for n in scenes]
         print(format_profile(rows))
         if args.json:
-            write_atomic(args.json, json.dumps({"profile": rows, "args": vars(args)}, indent=2))
+            write_atomic(
+                args.json,
+                json.dumps(
+                    {"profile": rows, "args": {**vars(args), "goal_seed": goal_seed}}, indent=2
+                ),
+            )
         return 0
     if args.vs_ompl:
-        goal_seed = 7000 if args.goal_seed == GOAL_SEED else args.goal_seed
+        goal_seed = GOAL_SEED_VS_OMPL if args.goal_seed is None else args.goal_seed
         rows = [
             vs_ompl(CoupledSystem(n), args.trials, goal_seed, args.time_limit, not args.no_progress)
             for n in scenes
         ]
         print(format_vs_ompl(rows, args.time_limit))
         if args.json:
-            out = {"vs_ompl": rows, "args": vars(args)}
+            out = {"vs_ompl": rows, "args": {**vars(args), "goal_seed": goal_seed}}
             write_atomic(args.json, json.dumps(out, indent=2), "--json")
         return 0
+    goal_seed = GOAL_SEED if args.goal_seed is None else args.goal_seed
     variants = DEFAULT_VARIANTS if args.variants == "default" else ALL_VARIANTS
     checks = EDGE_CHECKS if args.edge_check == "both" else (args.edge_check,)
     variants = tuple(
@@ -449,7 +461,7 @@ def main(argv: list[str] | None = None) -> int:
                     v,
                     args.trials,
                     args.time_limit,
-                    args.goal_seed,
+                    goal_seed,
                     not args.no_progress,
                     seed_offset=args.seed_offset,
                 )
@@ -458,12 +470,12 @@ def main(argv: list[str] | None = None) -> int:
             proj.append(
                 {
                     "scene": system.scene.name,
-                    **projection_stats(system, p, args.projection_samples, args.goal_seed),
+                    **projection_stats(system, p, args.projection_samples, goal_seed),
                 }
             )
     print(format_table(rows, proj))
     if args.json:
-        out = {"plans": rows, "projections": proj, "args": vars(args)}
+        out = {"plans": rows, "projections": proj, "args": {**vars(args), "goal_seed": goal_seed}}
         write_atomic(args.json, json.dumps(out, indent=2), "--json")
     return 0
 
