@@ -119,21 +119,32 @@ def add_time_limits(
         )
 
 
-def check_checker_options(checker: str | None, threshold: str | float | None) -> None:
-    """``--threshold`` only with ``--checker``."""
+def check_checker_options(
+    checker: str | None, threshold: str | float | None, planner: Any = None
+) -> None:
+    """``--threshold`` only with ``--checker``, and ``--checker`` only for a ``planner``
+    (`planners.registry.PlannerSpec`, if given) that can use one."""
     if checker is None and threshold is not None:
         raise ArgumentError("--threshold", "needs --checker CHECKPOINT")
+    if checker is not None and planner is not None and not planner.uses_checker:
+        raise ArgumentError("--checker", f"{planner.name} cannot use a learned checker")
+
+
+def checkpoint_path(checker: str, scene: str) -> str:
+    """The checkpoint file ``--checker`` names: ``builtin`` is the one shipped for ``scene``
+    (`learn.pretrained`), anything else a path."""
+    from learn.pretrained import BUILTIN, pretrained_checkpoint
+
+    return str(pretrained_checkpoint(scene)) if checker == BUILTIN else checker
 
 
 def learned_checker(checker: str | None, threshold: str | float | None, scene: str) -> Any:
     """The learned checker ``--checker`` and ``--threshold`` name (the F1 threshold by default),
-    checked against ``scene``; ``builtin`` is the one shipped for a built-in scene
-    (`learn.pretrained`); None without ``--checker``."""
+    checked against ``scene`` (`checkpoint_path`); None without ``--checker``."""
     check_checker_options(checker, threshold)
     if checker is None:
         return None
     from learn.checker import LearnedChecker
-    from learn.pretrained import BUILTIN, pretrained_checkpoint
 
-    path = pretrained_checkpoint(scene) if checker == BUILTIN else checker
+    path = checkpoint_path(checker, scene)
     return LearnedChecker(path, "f1" if threshold is None else threshold, scene=scene)

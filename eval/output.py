@@ -19,12 +19,19 @@ def check_output_path(path: str | os.PathLike[str], flag: str = "") -> Path:
     p = Path(path)
     if p.is_dir():
         raise OutputPathError("is a directory, expected a file name", str(p), flag)
+    _check_parent(p, flag)
+    if p.exists() and not os.access(p, os.W_OK):
+        raise OutputPathError("not writable", str(p), flag)
+    return p
+
+
+def _check_parent(p: Path, flag: str) -> None:
+    """The directory ``p`` is to be written in exists and can be written."""
     parent = p.parent if str(p.parent) else Path(".")
     if not parent.is_dir():
         raise OutputPathError(f"directory {parent} does not exist", str(p), flag)
-    if not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
+    if not os.access(parent, os.W_OK):
         raise OutputPathError("not writable", str(p), flag)
-    return p
 
 
 def check_new_directory(path: str | os.PathLike[str], flag: str = "") -> Path:
@@ -37,11 +44,7 @@ def check_new_directory(path: str | os.PathLike[str], flag: str = "") -> Path:
     p = Path(path)
     if p.exists():
         raise OutputPathError("exists: remove it or choose another name", str(p), flag)
-    parent = p.parent if str(p.parent) else Path(".")
-    if not parent.is_dir():
-        raise OutputPathError(f"directory {parent} does not exist", str(p), flag)
-    if not os.access(parent, os.W_OK):
-        raise OutputPathError("not writable", str(p), flag)
+    _check_parent(p, flag)
     return p
 
 

@@ -73,13 +73,11 @@ def scene_reference(scene: Any) -> dict[str, Any]:
     """What a record says of its scene beside its name: ``scene_file`` (the TOML's absolute
     path; None for a built-in scene, found by its name on any machine) and ``scene_sha256`` (of
     the file's bytes), so that a reader finds the scene and knows whether it has changed."""
-    import hashlib
-
     from toolkit.scene import builtin_scene_path
 
     path = Path(scene.source)
     try:
-        digest = hashlib.sha256(path.read_bytes()).hexdigest()
+        digest = _sha256(path)
     except OSError:
         return {"scene_file": None, "scene_sha256": None}
     builtin = builtin_scene_path(scene.name)
@@ -99,8 +97,6 @@ def record_system(data: dict[str, Any], override: str | None, source: str) -> Co
             ``override``.
         SceneError: ``override`` cannot be loaded.
     """
-    import hashlib
-
     from toolkit import CoupledSystem, load_scene
 
     if override:
@@ -114,7 +110,7 @@ def record_system(data: dict[str, Any], override: str | None, source: str) -> Co
         raise ArgumentError(source, f"its scene: {exc}; give --scene") from exc
     recorded = data.get("scene_sha256")
     if recorded:
-        now = hashlib.sha256(Path(scene.source).read_bytes()).hexdigest()
+        now = _sha256(Path(scene.source))
         if now != recorded:
             raise ArgumentError(
                 source,
@@ -124,14 +120,20 @@ def record_system(data: dict[str, Any], override: str | None, source: str) -> Co
     return CoupledSystem(_conditioned(scene, data))
 
 
+def _sha256(path: Path) -> str:
+    """SHA-256 of a file's bytes (hex)."""
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
 def _conditioned(scene: Any, data: dict[str, Any]) -> Any:
     """``scene`` under the record's battery ``condition`` and ``person``, as it ran."""
     condition, person = data.get("condition"), data.get("person")
     if condition:
-        from toolkit.battery import load_battery
+        from toolkit.battery import load_condition
 
-        battery, _, name = str(condition).partition(":")
-        scene = load_battery(battery).condition(name).apply(scene)
+        scene = load_condition(str(condition), "condition").apply(scene)
     if person:
         from toolkit.battery import load_person
 

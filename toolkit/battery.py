@@ -17,7 +17,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from toolkit.errors import SceneError
+from toolkit.errors import ArgumentError, SceneError
 from toolkit.execution_spec import DisturbanceSpec, disturbance_components
 from toolkit.scene import Scene
 from toolkit.table import Table, as_table, file_keys, read_fields
@@ -201,3 +201,16 @@ def load_battery(name: str) -> Battery:
     if len(set(names)) != len(names):
         raise SceneError("two conditions share a name", key="conditions", source=str(path))
     return Battery(battery_name, description, tuple(conditions))
+
+
+def load_condition(spec: str, flag: str = "--condition") -> Condition:
+    """The condition ``BATTERY:NAME`` names (``clinical:resistance 30 N m``).
+
+    Raises:
+        ArgumentError: not of that form (named by ``flag``).
+        SceneError: the battery or the condition is unknown.
+    """
+    battery, sep, name = spec.partition(":")
+    if not sep:
+        raise ArgumentError(flag, f"expected BATTERY:NAME, got {spec!r}")
+    return load_battery(battery).condition(name)

@@ -93,7 +93,10 @@ def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.disturbance_scale) and args.disturbance_scale >= 0):
         raise ArgumentError("--disturbance-scale", f"must be >= 0, got {args.disturbance_scale}")
     disturbance_components(args.disturbance)
-    arg.check_checker_options(args.checker, args.threshold)
+    from planners.registry import planner_spec
+
+    spec = planner_spec(args.planner)
+    arg.check_checker_options(args.checker, args.threshold, spec)
     for flag, path in (("-o", args.output), ("--view", args.view)):
         if path:
             check_output_path(path, flag)
@@ -105,12 +108,9 @@ def run(args: argparse.Namespace) -> int:
     scene = base_scene = load_scene(args.scene)
     disturbance = args.disturbance
     if args.condition:
-        from toolkit.battery import load_battery
+        from toolkit.battery import load_condition
 
-        battery, sep, name = args.condition.partition(":")
-        if not sep:
-            raise ArgumentError("--condition", f"expected BATTERY:NAME, got {args.condition!r}")
-        condition = load_battery(battery).condition(name)
+        condition = load_condition(args.condition)
         scene, disturbance = condition.apply(scene), condition.disturbance
     if args.person:
         from toolkit.battery import load_person
@@ -120,11 +120,6 @@ def run(args: argparse.Namespace) -> int:
     start = system.rest_state()
     goal_seed = args.seed if args.goal_seed is None else args.goal_seed
     goal = sample_goal(system, np.random.default_rng(goal_seed), reference=start)
-    from planners.registry import planner_spec
-
-    spec = planner_spec(args.planner)
-    if args.checker and not spec.uses_checker:
-        raise ArgumentError("--checker", f"{spec.name} cannot use a learned checker")
     checker = arg.learned_checker(args.checker, args.threshold, system.scene.name)
     result = execute(
         system,

@@ -97,7 +97,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     arg.add_threshold(p)
 
 
-def _checker_summary(args: argparse.Namespace, checker: Any, mode: str, stats: dict) -> dict | None:
+def _checker_summary(
+    args: argparse.Namespace, checker: Any, mode: str, stats: dict, scene: str
+) -> dict | None:
     """What the learned checker did, for the text and the JSON (None without a checker)."""
     if checker is None:
         return None
@@ -111,13 +113,8 @@ def _checker_summary(args: argparse.Namespace, checker: Any, mode: str, stats: d
             "analytic_rejected",
         )
     }
-    path = args.checker
-    if path == "builtin":  # the file shipped for the scene (learn.pretrained)
-        from learn.pretrained import pretrained_checkpoint
-
-        path = str(pretrained_checkpoint(checker.checkpoint.scene))
     return {
-        "checkpoint": path,
+        "checkpoint": arg.checkpoint_path(args.checker, scene),
         "mode": mode,
         "threshold": args.threshold if args.threshold is not None else "f1",
         "threshold_value": float(checker.threshold),
@@ -209,9 +206,7 @@ def run(args: argparse.Namespace) -> int:
         raise ArgumentError("--goal-seed", "has no effect with --goal")
     if not args.checker and args.checker_mode not in (None, "off"):
         raise ArgumentError("--checker-mode", f"{args.checker_mode!r} needs --checker CHECKPOINT")
-    arg.check_checker_options(args.checker, args.threshold)
-    if args.checker and not spec.uses_checker:
-        raise ArgumentError("--checker", f"{spec.name} cannot use a learned checker")
+    arg.check_checker_options(args.checker, args.threshold, spec)
     options = spec.options(args.checker_mode or ("filter" if args.checker else "off"))
     arg.check_outputs(("-o", args.output), ("--view", args.view))
     write_view = _viewer() if args.view else None
@@ -248,7 +243,7 @@ def run(args: argparse.Namespace) -> int:
         result = dataclasses.replace(result, trajectory=time_parameterize(system, result.path))
     out = {**result.to_json(), **scene_reference(system.scene)}
     mode = str(getattr(options, "checker_mode", "off"))
-    out["checker"] = _checker_summary(args, checker, mode, out["stats"])
+    out["checker"] = _checker_summary(args, checker, mode, out["stats"], system.scene.name)
     view = args.view if args.view and result.success else None
     out["outputs"] = {"json": args.output, "view": view}
     if view:

@@ -25,7 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from eval.export.robot_trajectory import ROBOT_JOINT_NAMES, RobotTrajectory
+from eval.export.robot_trajectory import RobotTrajectory
+from toolkit.model import ROBOT_JOINT_NAMES
 
 DEFAULT_ACTION = "/scaled_joint_trajectory_controller/follow_joint_trajectory"
 ACTION_TYPE = "control_msgs/action/FollowJointTrajectory"

@@ -18,10 +18,10 @@ from typing import Any
 import numpy as np
 
 from eval.record_file import read_record, record_states
-from toolkit import JOINT_NAMES, ArgumentError, CoupledSystem, StateError
+from toolkit import ArgumentError, CoupledSystem, StateError
+from toolkit.human_arm import HUMAN_JOINT_NAMES
+from toolkit.model import ROBOT_JOINT_NAMES  # the UR driver's names, without prefix
 
-ROBOT_JOINT_NAMES: tuple[str, ...] = JOINT_NAMES[:6]  # the UR driver's names, without prefix
-HUMAN_JOINT_NAMES: tuple[str, ...] = JOINT_NAMES[6:]
 DEFAULT_RATE_HZ = 125.0  # the CB3 controller's rate
 START_TOLERANCE_RAD = 0.01  # MoveIt's default allowed start deviation
 TWO_PI = 2.0 * math.pi

@@ -90,6 +90,11 @@ def _bag(out: str | Path, flag: str) -> Iterator[tuple[Any, Any]]:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def _at_ns(start_ns: int, t_s: float) -> int:
+    """The message time [ns] of a sample ``t_s`` [s] after ``start_ns``."""
+    return start_ns + round(float(t_s) * 1e9)
+
+
 def _stamp(T: Any, t_ns: int) -> Any:
     return T["builtin_interfaces/msg/Time"](sec=t_ns // 10**9, nanosec=t_ns % 10**9)
 
@@ -145,7 +150,7 @@ def write_bag(
         c_human = w.add_connection(human_topic, js_type, typestore=ts)
         c_tf = w.add_connection(TF_TOPIC, tf_type, typestore=ts)
         for k, t in enumerate(traj.times_s):
-            stamp = start_ns + round(float(t) * 1e9)
+            stamp = _at_ns(start_ns, t)
             js = _joint_state(
                 T, stamp, traj.human_joint_names, traj.human_positions_rad[k],
                 traj.human_velocities_rad_s[k],
@@ -184,7 +189,8 @@ def write_recording(
         OutputPathError: the bag directory exists or its parent cannot be written.
         ArgumentError: rosbags is not installed.
     """
-    from toolkit import JOINT_NAMES
+    from toolkit.human_arm import HUMAN_JOINT_NAMES
+    from toolkit.model import ROBOT_JOINT_NAMES
 
     states = np.asarray(execution["executed_states"], dtype=float).reshape(-1, 10)
     times = np.asarray(execution["executed_times_s"], dtype=float)
@@ -201,15 +207,15 @@ def write_recording(
         c_force = w.add_connection(FORCE_TOPIC, f64, typestore=ts)
         c_events = w.add_connection(EVENTS_TOPIC, log, typestore=ts)
         for x, v, t, f in zip(states, speeds, times, force, strict=True):
-            stamp = start_ns + round(float(t) * 1e9)
-            robot = _joint_state(T, stamp, JOINT_NAMES[:6], x[:6], v[:6])
-            human = _joint_state(T, stamp, JOINT_NAMES[6:], x[6:], v[6:])
+            stamp = _at_ns(start_ns, t)
+            robot = _joint_state(T, stamp, ROBOT_JOINT_NAMES, x[:6], v[:6])
+            human = _joint_state(T, stamp, HUMAN_JOINT_NAMES, x[6:], v[6:])
             w.write(c_robot, stamp, ts.serialize_cdr(robot, js))
             w.write(c_human, stamp, ts.serialize_cdr(human, js))
             if math.isfinite(f):
                 w.write(c_force, stamp, ts.serialize_cdr(T[f64](data=float(f)), f64))
         for t, action, detail in execution.get("events", []):
-            stamp = start_ns + round(float(t) * 1e9)
+            stamp = _at_ns(start_ns, t)
             msg = T[log](
                 stamp=_stamp(T, stamp),
                 level=EVENT_LEVELS.get(action, 30),
