@@ -256,6 +256,71 @@ def test_two_simulations_of_one_model_do_not_interfere(supine) -> None:
     mujoco.mj_forward(slipping.model, slipping.data)
 
 
+def test_the_integral_action_does_not_wind_up_against_a_push(supine) -> None:
+    """A person's push held by the robot for 0.3 s: integrating it winds the integral action
+    up, and once the push stops the robot drives on past its target (toward where the person
+    pushed from); frozen while the person pushes (as the executor does above the slow-down
+    force), the robot stays at its target."""
+    ctx = ExecutionContext.of(supine)
+    x = supine.rest_state()
+    spec = supine.scene.disturbances
+    elbow = np.zeros(10)
+    elbow[9] = 20.0  # [N m]
+
+    def after_push(freeze: bool) -> float:
+        sim = Simulation(ctx.physics, Disturbance("none", spec, 1.0, np.random.default_rng(0)))
+        sim.reset(x)
+        for _ in range(250):  # 0.5 s: the integral takes up the arm's weight
+            sim.step(x[:6], np.zeros(6))
+        start = sim.time_s
+        sim.push = (start, start + 0.3, elbow)
+        for _ in range(150):
+            sim.step(x[:6], np.zeros(6), integrate=not freeze)
+        pushed = sim.robot_position() - x[:6]  # where the push deflected it
+        unit = pushed / np.linalg.norm(pushed)
+        beyond = 0.0
+        for _ in range(150):  # the 0.3 s after the push: how far it goes the other way
+            sim.step(x[:6], np.zeros(6))
+            beyond = max(beyond, -float((sim.robot_position() - x[:6]) @ unit))
+        return beyond
+
+    wound, frozen = after_push(False), after_push(True)
+    assert wound > 3.0 * frozen, (wound, frozen)
+
+
+def test_the_shoulder_nearest_inside_its_range_agrees_with_a_second_solver(supine) -> None:
+    """Near the shoulder's gimbal, an orientation a few milliradians out of range can read as
+    angles a tenth of a radian out along the singular direction: clipping them turns the arm
+    far, the nearest in-range angles do not. Checked against SciPy's bounded minimiser from
+    many starts."""
+    from scipy.optimize import minimize
+
+    from toolkit.physics.shoulder import ShoulderAngles
+
+    m = supine.model
+    lo, hi = m.x_lower[6:9], m.x_upper[6:9]
+    sh = ShoulderAngles(m.tree)
+    out = np.array([0.5, np.pi / 2 + 0.01, lo[2] - 0.3])  # external rotation 0.3 rad below
+    target = sh.rotation(out)
+    q, err = sh.nearest_inside(out, lo, hi)
+    assert np.all(q >= lo - 1e-12) and np.all(q <= hi + 1e-12)
+    assert err == pytest.approx(np.linalg.norm(pin.log3(sh.rotation(q).T @ target)), abs=1e-9)
+
+    def cost(a):
+        return float(np.linalg.norm(pin.log3(sh.rotation(a).T @ target)) ** 2)
+
+    rng = np.random.default_rng(0)
+    starts = [np.clip(out, lo, hi)] + [lo + (hi - lo) * rng.random(3) for _ in range(20)]
+    best = min(
+        minimize(cost, s0, bounds=list(zip(lo, hi, strict=True)), method="L-BFGS-B").fun
+        for s0 in starts
+    )
+    assert err <= np.sqrt(best) + 1e-5
+    assert err < 0.02  # a few hundredths of a radian near the gimbal: a small turn ...
+    clipped = np.linalg.norm(pin.log3(sh.rotation(np.clip(out, lo, hi)).T @ target))
+    assert clipped > 5.0 * err  # ... clipping the reading would turn it far more
+
+
 # ---- timed paths checked between waypoints
 
 
@@ -327,13 +392,35 @@ def test_a_resisting_person_is_yielded_to_and_the_force_limit_holds(supine) -> N
     assert f.quasi_static_force_n > limit and not f.success, f.reason
 
 
+def test_a_short_impulse_is_carried_still_and_a_long_push_is_yielded_to(supine, short) -> None:
+    """A spasm-like impulse (0.1 s, 20 N m at the elbow, 10 N m about each shoulder axis)
+    lifts the grasp force over the yield level for less than ``yield_delay_s``: the robot
+    carries it still, below the transient limit. Yielding at once (no delay) floats through
+    it: the force is not lower (the robot's own inertia carries the impulse), but the arm is
+    flung several times faster."""
+    goal, _ = short
+    spasm = Push(1.5, 0.1, (0.0,) * 6 + (10.0, 10.0, 10.0, 20.0))
+    e = execute(supine, supine.rest_state(), goal, seed=1, disturbance="none", push=spasm)
+    level = supine.scene.execution.force_yield_fraction * supine.scene.physics.max_grasp_force_n
+    assert e.peak_grasp_force_n > level  # the impulse is above the yield level ...
+    assert e.yields == 0 and e.success, e.reason  # ... and carried
+    assert e.peak_grasp_force_n <= supine.scene.physics.transient_grasp_force_n
+    at_once = _with(supine, yield_delay_s=0.0)
+    f = execute(at_once, at_once.rest_state(), goal, seed=1, disturbance="none", push=spasm)
+    assert f.yields >= 1
+    assert f.peak_grasp_force_n > 0.8 * e.peak_grasp_force_n
+    assert f.peak_arm_speed_rad_s > 2.0 * e.peak_arm_speed_rad_s
+    first = next(ev for ev in f.events if ev.action == YIELD)
+    assert first.time_s - spasm.time_s <= 0.02  # (within a step or two of the impulse)
+
+
 def test_a_slipping_cuff_is_estimated_and_the_task_succeeds(supine, short) -> None:
     goal, _ = short
     system = _condition("supine", "slip 10 mm")
     e = execute(system, system.rest_state(), goal, seed=1, disturbance="slip")
     assert e.success, e.reason
     assert e.regrasps >= 1 and any(ev.action == REGRASP_ESTIMATE for ev in e.events)
-    assert abs(e.slip_estimated_m - e.slip_simulated_m) <= 1e-3
+    assert abs(e.slip_estimated_m - e.slip_simulated_m) <= 2e-4  # refined once it comes to rest
     # the record's states hold the grasp on the estimated model, as Pinocchio reads them
     assert e.executed_model_residuals[:, 0].max() <= system.scene.tolerances.contact_pos_m
     # without the re-grasp estimate (its step out of reach) the cuff's gap is a violation

@@ -198,7 +198,11 @@ class ExecutionSpec:
             below this [m].
         force_slow_fraction: Above this fraction of ``physics.max_grasp_force_n`` the
             trajectory is slowed (time scaling).
-        force_yield_fraction: Above this fraction the robot yields (it floats).
+        force_yield_fraction: Above this fraction, for ``yield_delay_s``, the robot yields (it
+            floats).
+        yield_delay_s: How long the force must stay above the yield level before the robot
+            yields [s]; a shorter peak is a transient it carries (at most ``QUASI_STATIC_S``
+            of `planners.execution.record` minus this above the limit is carried).
         force_resume_fraction: Below this fraction, for ``yield_dwell_s``, it resumes.
         yield_dwell_s: How long the force must stay low before the robot resumes [s].
         max_yield_s: Yielding longer than this in one episode ends the task as "person
@@ -222,6 +226,7 @@ class ExecutionSpec:
     clearance_guard_m: float = bounded(0.0, 0.1)
     force_slow_fraction: float = bounded(0.05, 1.0)
     force_yield_fraction: float = bounded(0.05, 1.0)
+    yield_delay_s: float = bounded(0.0, 0.5)
     force_resume_fraction: float = bounded(0.01, 1.0)
     yield_dwell_s: float = bounded(0.0, 10.0)
     max_yield_s: float = bounded(0.1, 3600.0)

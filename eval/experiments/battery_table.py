@@ -31,8 +31,9 @@ def battery_rows(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
         ]
         latencies = [v for r in rs for v in r["replan_latencies_s"]]
         initial = _median([r["initial_planning_time_s"] for r in rs])
-        limit_q = [r for r in rs if "held above" in (r["reason"] or "")]
-        limit_t = [r for r in rs if "transient grasp force" in (r["reason"] or "")]
+        # by the measured forces, whatever ended the task ("person resisting" included)
+        limit_q = [r for r in rs if r["quasi_static_force_n"] > r["force_limit_n"]]
+        limit_t = [r for r in rs if r["peak_grasp_force_n"] > r["transient_force_limit_n"]]
         slips = [
             abs(r["slip_estimated_m"] - r["slip_simulated_m"])
             for r in rs
@@ -50,7 +51,9 @@ def battery_rows(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "peak_force_n": max(r["peak_grasp_force_n"] for r in rs),
                 "peak_quasi_static_force_n": max(r["quasi_static_force_n"] for r in rs),
                 "max_rom_overshoot_rad": max(r["max_rom_overshoot_rad"] for r in rs),
-                "rom_overshoot_tasks": sum("outside its range" in (r["reason"] or "") for r in rs),
+                "rom_overshoot_tasks": sum(
+                    r["max_rom_overshoot_rad"] > r["rom_tolerance_rad"] for r in rs
+                ),
                 **{
                     k: float(np.mean([r[k] for r in rs]))
                     for k in ("slowdowns", "holds", "yields", "repairs", "replans", "regrasps")

@@ -46,6 +46,7 @@ within the contact tolerance), no force held above ``physics.max_grasp_force_n``
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -90,12 +91,16 @@ from toolkit import (
 
 SETTLE_S = 0.3  # after a trajectory ends, before the goal is judged [s]
 SCALE_RATE_PER_S = 5.0  # how fast the time scaling may change [1/s]
+CLEARANCE_PUSH_M = 5e-4  # the clearance this much below the plan's is a push toward collision
 ROM_PUSH_RAD = 0.005  # an arm joint this much further out than the plan is being pushed [rad]
 SLIP_RESOLUTION_M = 1e-4  # slip estimates are rounded to this (one planning model each) [m]
+SLIP_FILTER_S = 0.5  # the cuff sensor's along-forearm reading, low-passed over this [s]
 SLIP_REPLAN_M = 2e-3  # the plan is repaired onto the estimated grasp once it is this far [m]
 GIMBAL_RAD = 0.2  # abduction this near 90 deg: flexion and rotation are guarded as one rotation
 RETRY_HOLD_S = 0.2  # after a failed repair the robot holds this long before trying again [s]
 MAX_REPAIR_ATTEMPTS = 40  # recoveries of one task, reconnections included
+RESTORE_FRACTION = 0.9  # speed is restored below this fraction of the slow-down level
+BRAKE_S = 0.1  # a robot the person moves is stopped over this long, not at once [s]
 
 
 @dataclass(frozen=True)
@@ -150,8 +155,11 @@ class _Task:
         self.q_hold = np.zeros(6)
         self.yield_start = 0.0
         self.float_blocked = False  # yielding at a range-of-motion or clearance margin
+        self.brake: tuple[float, np.ndarray, np.ndarray] | None = None  # (t0 [s], q0, qd0)
+        self.high_since: float | None = None  # the force above the yield level since [s]
         self.low_since: float | None = None
         self.slip_est = 0.0
+        self.slip_filtered = 0.0  # the along-forearm reading, low-passed [m]
         self.repairs = self.slowdowns = self.holds = self.yields = self.regrasps = 0
         self.attempts = 0
         self.latencies: list[float] = []
@@ -174,11 +182,14 @@ class _Task:
     def step(self) -> None:
         sim, spec, L = self.sim, self.spec, self.limit_n
         force = self.force
-        if self.mode != "yield" and force > spec.force_yield_fraction * L:
+        # the integral action holds the arm's weight; it is frozen while the person pushes
+        calm = force <= spec.force_slow_fraction * L
+        if self.mode != "yield" and self._must_yield(force):
             self.mode = "yield"
             self.yields += 1
             self.yield_start = sim.time_s
             self.float_blocked = False
+            self.brake = None
             self.low_since = None
             self.event(YIELD, f"grasp force {force:.0f} N > {spec.force_yield_fraction:.0%} limit")
         if self.mode == "track":
@@ -190,18 +201,44 @@ class _Task:
                 self.slowed = True
                 self.slowdowns += 1
                 self.event(SLOW_DOWN, f"grasp force {force:.0f} N")
-            elif self.scale >= 1.0 and self.slowed:
+            elif self.scale >= 1.0 and self.slowed and force < RESTORE_FRACTION * lo:
                 self.slowed = False
                 self.event(SPEED_RESTORED, f"grasp force {force:.0f} N")
             q, qd = self.traj.sample(self.t_traj)
             self.t_traj += self.scale * self.dt
-            sim.step(q[:6] + self.slip_dq, qd[:6] * self.scale)
-        elif self.mode == "hold" or self.float_blocked:  # (yielding at a margin: it holds)
-            sim.step(self.q_hold, np.zeros(6))
+            sim.step(q[:6] + self.slip_dq, qd[:6] * self.scale, calm)
+        elif self.mode == "hold":
+            sim.step(self.q_hold, np.zeros(6), calm)
+        elif self.float_blocked:  # yielding at a margin: it brakes to a stop and holds there
+            sim.step(*self._braking(), calm)
         else:  # yield: the robot floats and the person moves it (`Simulation.step_floating`)
             sim.step_floating(self.robot_speed)
         self.force = sim.grasp_force_n()
         self.rec.force(self.force)
+
+    def _must_yield(self, force_n: float) -> bool:
+        """Whether the robot yields now: the force has stayed above the yield level for
+        ``yield_delay_s``. A shorter peak (a spasm) is a transient the robot carries, still:
+        floating through it would not lower the force (the robot's own inertia carries the
+        impulse) but would turn it into a motion of the arm that has to be stopped later."""
+        spec, t = self.spec, self.sim.time_s
+        if force_n <= spec.force_yield_fraction * self.limit_n:
+            self.high_since = None
+            return False
+        self.high_since = t if self.high_since is None else self.high_since
+        return t - self.high_since >= spec.yield_delay_s
+
+    def _braking(self) -> tuple[np.ndarray, np.ndarray]:
+        """The robot's targets while it brakes from the speed it was pushed at to a stop, at a
+        constant deceleration over `BRAKE_S` (a stop at once would be a force spike)."""
+        t0, q0, v0 = self.brake
+        tau = min(self.sim.time_s - t0, BRAKE_S)
+        if tau >= BRAKE_S and v0.any():
+            # stopped: it holds where it came to rest, not where the ramp would have ended (an
+            # arm stopped by something else must not be pushed on into it)
+            self.brake = (t0, self.sim.robot_position(), np.zeros(6))
+            return self.brake[1], self.brake[2]
+        return q0 + v0 * (tau - tau * tau / (2.0 * BRAKE_S)), v0 * (1.0 - tau / BRAKE_S)
 
     # ---- the monitor
     def run(self, first: PlanResult) -> str:
@@ -245,7 +282,8 @@ class _Task:
                 # floating further would let the arm past its range or into a collision (a push
                 # on the robot itself moves it too): hold here, and resume below the yield level
                 self.float_blocked = True
-                self.q_hold = sim.robot_position()
+                v0 = np.clip(sim.robot_velocity(), -self.robot_speed, self.robot_speed)
+                self.brake = (sim.time_s, sim.robot_position(), v0)
             low = spec.force_yield_fraction if self.float_blocked else spec.force_resume_fraction
             if force < low * self.limit_n:
                 self.low_since = t if self.low_since is None else self.low_since
@@ -275,12 +313,23 @@ class _Task:
                 return "trajectory ended away from the goal"
         return ""
 
+    def _shoulder_pushed_out(self, ref: np.ndarray) -> bool:
+        """Whether the shoulder is more than half the tolerance past its range and further out
+        than the trajectory has it by a quarter of it (a recovery that brings it back in starts
+        out there)."""
+        tol, err = self.spec.rom_tolerance_rad, self.sim.shoulder_range_error_rad
+        if err <= 0.5 * tol:
+            return False
+        m = self.ctx.system.model
+        planned = self.sim.physics.shoulder.nearest_inside(ref[6:9], m.x_lower[6:9], m.x_upper[6:9])
+        return err > planned[1] + 0.25 * tol
+
     def _at_margin(self, x: np.ndarray) -> bool:
         """Whether, at the speed it moves, an arm joint will be within ``rom_guard_rad`` of its
         range (or the shoulder past it) or the clearance below ``clearance_guard_m`` before the
         monitor's next two ticks."""
         spec, m, sim = self.spec, self.ctx.system.model, self.sim
-        ahead_s = 2.0 * self.steps_per_tick * self.dt
+        ahead_s = 2.0 * self.steps_per_tick * self.dt + 0.5 * BRAKE_S  # (its braking distance)
         arm = x[6:]
         room = np.minimum(arm - m.x_lower[6:], m.x_upper[6:] - arm)
         arm_speed = float(np.abs(sim.velocity()[6:]).max())
@@ -296,7 +345,7 @@ class _Task:
         spec, m = self.spec, self.ctx.system.model
         lo, hi = m.x_lower[6:], m.x_upper[6:]
         arm, plan_arm = x[6:], ref[6:]
-        if self.sim.shoulder_range_error_rad > 0.5 * spec.rom_tolerance_rad:
+        if self._shoulder_pushed_out(ref):
             return f"shoulder {self.sim.shoulder_range_error_rad:.4f} rad past its range"
         near_gimbal = abs(abs(arm[1]) - math.pi / 2) < GIMBAL_RAD
         for j in range(4):
@@ -309,7 +358,11 @@ class _Task:
                     f"{JOINT_NAMES[6 + j]} pushed to within {spec.rom_guard_rad:g} rad of its range"
                 )
         if self.rec.last_clearance < spec.clearance_guard_m:
-            return f"clearance {self.rec.last_clearance * 1e3:.1f} mm"
+            # where the plan itself runs this close (its goal inside the margins), only a
+            # clearance smaller than the plan's is a push toward a collision
+            planned = self.rec.clearance_of(ref, self.ctx.system)
+            if self.rec.last_clearance < planned - CLEARANCE_PUSH_M:
+                return f"clearance {self.rec.last_clearance * 1e3:.1f} mm"
         return ""
 
     def recover(self, why: str) -> None:
@@ -367,8 +420,19 @@ class _Task:
         offset = sim.grasp_offset_in_robot_frame_m()
         est = estimate_slip(offset, self.base.grasp_distance_m)
         along = abs(est.slip_m - self.slip_est)
-        if along > self.spec.regrasp_step_m and est.across_m < 0.5 * along:
-            self.slip_est = round(est.slip_m / SLIP_RESOLUTION_M) * SLIP_RESOLUTION_M
+        tick_s = self.steps_per_tick * self.dt
+        self.slip_filtered += (est.slip_m - self.slip_filtered) * min(1.0, tick_s / SLIP_FILTER_S)
+        moved = along > self.spec.regrasp_step_m and est.across_m < 0.5 * along
+        # a cuff that has come to rest: the estimate is refined to the steady reading (the weld
+        # is stiff, so a few tenths of a millimetre left over are tens of newtons)
+        settled = (
+            abs(self.slip_filtered - self.slip_est) > 1.5 * SLIP_RESOLUTION_M
+            and abs(est.slip_m - self.slip_filtered) < SLIP_RESOLUTION_M
+            and est.across_m < 0.5 * abs(self.slip_filtered - self.slip_est)
+        )
+        if moved or settled:
+            value = est.slip_m if moved else self.slip_filtered
+            self.slip_est = round(value / SLIP_RESOLUTION_M) * SLIP_RESOLUTION_M
             self.regrasps += 1
             self.ctx = self.base.with_grasp_distance(self.base.grasp_distance_m - self.slip_est)
             self.event(
@@ -376,7 +440,8 @@ class _Task:
                 f"cuff slid {self.slip_est * 1e3:.2f} mm toward the elbow: grasp at "
                 f"{self.ctx.grasp_distance_m * 1e3:.1f} mm from the elbow",
             )
-            self._compensate_slip()
+        if self.slip_est != self.plan_slip:
+            self._compensate_slip()  # at every tick: the Jacobian changes along the trajectory
         gap_vec = offset - np.array([self.slip_est, 0.0, 0.0])
         return float(np.linalg.norm(gap_vec)), sim.grasp_residual()[1]
 
@@ -428,6 +493,11 @@ class _Task:
                 return None
             action, segment, rest = REPLAN, corr.end[None], p.path
             detail = f"{why}: new plan of {len(p.path)} waypoints"
+            if "goal_moved_m" in p.stats:
+                detail += (
+                    f" to a goal {p.stats['goal_moved_m'] * 1e3:.1f} mm from the given one (that"
+                    " one cannot be held with the grasp where it is; within the goal tolerance)"
+                )
         else:
             segment, rest = joined
         if corr.recovered_rom:
@@ -468,7 +538,9 @@ class _Task:
                 return np.empty((0, 10))
             out.append(np.concatenate([q_R, w[6:]]))
         moved = np.array(out[1:])
-        if not certify_path(system, moved).ok:
+        # the re-solved robot postures are new: they keep the execution's margins, as plans do
+        # (on the scene's own test alone they may run the robot at the clearance guard)
+        if not certify_path(self.ctx.planning, moved).ok:
             return np.empty((0, 10))
         return moved
 
@@ -553,8 +625,33 @@ def execute(
                     continue  # inside the execution's margins: keep what the query allows
                 if first:
                     raise  # the caller's own start or goal is invalid
-                reason = f"cannot plan from here: {exc}"
-                return _failed_plan(reason, time.perf_counter() - t)
+                if isinstance(exc, StateError) and exc.name != "goal":
+                    return _failed_plan(f"cannot plan from here: {exc}", time.perf_counter() - t)
+                # the goal cannot be held with the grasp where it is now (a slipped cuff puts
+                # the robot elsewhere): a goal within the task's own tolerance of it
+                near = _goal_within_tolerance(ctx.system, sys_, goal, seed + k)
+                if near is None:
+                    reason = f"cannot plan from here: {exc}; no goal within the tolerance"
+                    return _failed_plan(reason, time.perf_counter() - t)
+                try:
+                    r = plan(
+                        sys_,
+                        x,
+                        near,
+                        planner=planner,
+                        space=space,
+                        projector=projector,
+                        time_limit_s=time_limit_s,
+                        seed=seed + k,
+                        options=options,
+                        checker=checker,
+                    )
+                except (StateError, ProjectionError) as again:
+                    return _failed_plan(f"cannot plan from here: {again}", time.perf_counter() - t)
+                moved = dataclasses.replace(
+                    r, stats={**r.stats, "goal_moved_m": _grasp_distance(ctx.system, near, goal)}
+                )
+                return moved
         raise AssertionError("unreachable")  # pragma: no cover
 
     first = make_plan(ctx, start, 0, first=True)
@@ -643,6 +740,9 @@ def _result(ctx, task, plans, first, reason, name, scale, seed, planner, goal_po
         arm_contact_s=rec.person_contacts * task.steps_per_tick * task.dt,
         peak_grasp_force_n=peak,
         quasi_static_force_n=quasi,
+        force_limit_n=phys.max_grasp_force_n,
+        transient_force_limit_n=phys.transient_grasp_force_n,
+        rom_tolerance_rad=scene.execution.rom_tolerance_rad,
         peak_arm_speed_rad_s=rec.speed,
         goal_error_m=goal_error,
         ee_move_distance_m=float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
@@ -663,10 +763,49 @@ def _failed_plan(reason: str, seconds: float) -> PlanResult:
     return PlanResult(False, reason, e, seconds, 0, 0, (), nan, nan, "", "", "", "", 0)
 
 
-def _at_goal(system: CoupledSystem, x: np.ndarray, goal_x: np.ndarray) -> bool:
+GOAL_SEARCH_TRIES = 300  # arm poses tried around an unreachable goal
+GOAL_SEARCH_RAD = 0.15  # the largest change of an arm angle tried [rad]
+
+
+def _grasp_distance(system: CoupledSystem, a: np.ndarray, b: object) -> float:
+    """How far apart the grasp points of states ``a`` and ``b`` are [m]."""
+    m = system.model
+    pa = m.transform_grasp_human_to_world(np.asarray(a, dtype=float)).translation
+    pb = m.transform_grasp_human_to_world(np.asarray(b, dtype=float)).translation
+    return float(np.linalg.norm(pa - pb))
+
+
+def _goal_within_tolerance(
+    base: CoupledSystem, system: CoupledSystem, goal: object, seed: int
+) -> np.ndarray | None:
+    """A valid state of ``system`` whose arm is within half the task's goal tolerance of
+    ``goal``'s (`_at_goal` on ``base``, the scene's grasp), nearest first: arm angles perturbed
+    by up to `GOAL_SEARCH_RAD`, growing, the robot solved for each; or None."""
+    g = np.asarray(goal, dtype=float)
+    proj = system.projector("analytic")
+    m = system.model
+    rng = np.random.default_rng([seed, 7])
+    for k in range(GOAL_SEARCH_TRIES):
+        r = GOAL_SEARCH_RAD * (k + 1) / GOAL_SEARCH_TRIES
+        arm = np.clip(g[6:] + rng.uniform(-r, r, 4), m.x_lower[6:], m.x_upper[6:])
+        q_R, _ = proj.robot_for_arm(arm, g[:6])
+        if q_R is None:
+            continue
+        x = np.concatenate([q_R, arm])
+        if _at_goal(base, x, g, 0.5) and system.validity.is_valid(x).valid:
+            return x
+    return None
+
+
+def _at_goal(
+    system: CoupledSystem, x: np.ndarray, goal_x: np.ndarray, fraction: float = 1.0
+) -> bool:
+    """Whether ``x`` is within ``fraction`` of the scene's goal tolerances of ``goal_x``."""
     spec = system.scene.execution
     a = system.model.transform_grasp_human_to_world(x)
     b = system.model.transform_grasp_human_to_world(goal_x)
     d = np.linalg.norm(a.translation - b.translation)
     angle = np.linalg.norm(pin.log3(a.rotation.T @ b.rotation))
-    return bool(d <= spec.goal_tolerance_m and angle <= spec.goal_tolerance_rad)
+    return bool(
+        d <= fraction * spec.goal_tolerance_m and angle <= fraction * spec.goal_tolerance_rad
+    )

@@ -93,6 +93,13 @@ class Record:
         if gap[0] > tol.contact_pos_m or gap[1] > tol.contact_rot_rad:
             self._violate(t, f"grasp gap {gap[0]:.2e} m, {gap[1]:.2e} rad")
 
+    def clearance_of(self, x: np.ndarray, system: CoupledSystem) -> float:
+        """The smallest clearance of state ``x`` over the pairs that were near at the last
+        full pass [m] (what the planned state's clearance is compared with)."""
+        if not self._near.size:
+            return math.inf
+        return float(system.model.distances(x, self._near).min())
+
     def _violate(self, t: float, text: str) -> None:
         if not self.violation:
             self.violation = f"t = {t:.2f} s: {text}"

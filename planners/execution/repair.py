@@ -19,6 +19,7 @@ carry the residual or the range-of-motion overshoot the measured state started w
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -26,6 +27,7 @@ import numpy as np
 
 from planners.result import Certification, certify_path, densify_path
 from toolkit import CoupledSystem
+from toolkit.physics.shoulder import ShoulderAngles
 
 RECONNECT_OFFSETS: tuple[int, ...] = (0, 3, 8, 15, 30)  # waypoints past the nearest one tried
 RECONNECT_WINDOW = 60  # waypoints of the remaining plan searched for the nearest one
@@ -95,6 +97,34 @@ def certify_correction(system: CoupledSystem, path: np.ndarray) -> Certification
     return Certification(not reason, len(path), worst_p, worst_r, float(steps.max()), reason)
 
 
+@functools.lru_cache(maxsize=8)
+def _shoulder(system: CoupledSystem) -> ShoulderAngles:
+    return ShoulderAngles(system.model.tree)
+
+
+def _arm_path(
+    x: np.ndarray, arm_rad: np.ndarray, projector, step_rad: float, max_waypoints: int = 4096
+) -> np.ndarray | None:
+    """Waypoints from ``x`` to the arm angles ``arm_rad``: the arm's angles interpolated, the
+    robot solved for each (seeded by the previous), no joint moving more than ``step_rad``
+    between two; None where the robot cannot follow (no posture, or a branch change). (A
+    projection would clip an arm that is out of range back into it at every waypoint.)"""
+    n = max(1, math.ceil(float(np.abs(arm_rad - x[6:]).max()) / step_rad))
+    while n <= max_waypoints:
+        out = [x]
+        for a in np.linspace(0.0, 1.0, n + 1)[1:]:
+            arm = x[6:] + a * (arm_rad - x[6:])
+            q_R, _ = projector.robot_for_arm(arm, out[-1][:6])
+            if q_R is None:
+                return None
+            out.append(np.concatenate([q_R, arm]))
+        path = np.array(out)
+        if np.abs(np.diff(path, axis=0)).max() <= step_rad + 1e-12:
+            return path
+        n *= 2
+    return None
+
+
 def _robot_only(x: np.ndarray, q_robot: np.ndarray, step_rad: float) -> np.ndarray:
     """Waypoints from ``x`` to the same arm angles with the robot at ``q_robot``."""
     n = max(1, math.ceil(float(np.abs(q_robot - x[:6]).max()) / step_rad))
@@ -110,8 +140,8 @@ def correct(
 
     The robot is solved for the arm's measured angles (nearest its own, at most
     ``max_robot_move_rad`` away on any joint); if the arm is outside ``planning``'s range of
-    motion, a chart path brings it to the nearest angles inside it. ``system``'s validity
-    certifies the path.
+    motion, a chart path brings it to the nearest angles inside it (where none exists, inside
+    ``system``'s own range). ``system``'s validity certifies the path.
     """
     x = np.asarray(x, dtype=float)
     step = system.scene.tolerances.max_step_rad
@@ -124,17 +154,22 @@ def correct(
         return Correction(False, x[None], x, False, None, f"the robot would move {move:.3f} rad")
     path = _robot_only(x, q_R, step)
     y = path[-1]
-    lo, hi = planning.model.x_lower[6:], planning.model.x_upper[6:]
-    inside = np.clip(y[6:], lo, hi)
-    recovered = bool(np.abs(inside - y[6:]).max() > 0.0)
-    if recovered:
-        q_in, why = proj.robot_for_arm(inside, y[:6])
-        if q_in is None:
-            return Correction(False, path, y, True, None, f"no posture inside the range: {why}")
-        dense = densify_path(np.vstack([y, np.concatenate([q_in, inside])]), proj, step)
+    recovered, why = False, ""
+    for ranged in (planning, system):  # the range plans keep; failing that, the scene's own
+        lo, hi = ranged.model.x_lower[6:], ranged.model.x_upper[6:]
+        inside = np.clip(y[6:], lo, hi)
+        if np.abs(inside - y[6:]).max() == 0.0:
+            break
+        if np.abs(inside[:3] - y[6:9]).max() > 0.0:  # the shoulder: turned as little as it can
+            inside[:3] = _shoulder(system).nearest_inside(y[6:9], lo[:3], hi[:3])[0]
+        dense = _arm_path(y, inside, proj, step)
         if dense is None:
-            return Correction(False, path, y, True, None, "no chart path back into the range")
-        path = np.vstack([path, dense[1:]])
+            why = "no chart path back into the range"
+            continue
+        path, recovered, why = np.vstack([path, dense[1:]]), True, ""
+        break
+    if why:
+        return Correction(False, path, y, True, None, why)
     cert = certify_correction(system, path)
     return Correction(cert.ok, path, path[-1], recovered, cert, cert.reason)
 

@@ -57,6 +57,10 @@ class ExecutionResult:
         peak_grasp_force_n: Largest interaction force at the grasp, transients included [N].
         quasi_static_force_n: Largest force held for at least `QUASI_STATIC_S` [N] (what the
             quasi-static limit bounds).
+        force_limit_n, transient_force_limit_n: The scene's quasi-static and transient grasp
+            force limits (`physics.max_grasp_force_n`, ``transient_grasp_force_n``) [N].
+        rom_tolerance_rad: How far past its range an arm joint may be before it is a
+            violation (``execution.rom_tolerance_rad``) [rad].
         peak_arm_speed_rad_s: Largest arm joint speed [rad/s].
         goal_error_m: Grasp point to the goal's, at the end [m].
         ee_move_distance_m: Path length of the grasp point [m].
@@ -101,6 +105,9 @@ class ExecutionResult:
     arm_contact_s: float
     peak_grasp_force_n: float
     quasi_static_force_n: float
+    force_limit_n: float
+    transient_force_limit_n: float
+    rom_tolerance_rad: float
     peak_arm_speed_rad_s: float
     goal_error_m: float
     ee_move_distance_m: float

@@ -92,6 +92,20 @@ class ShoulderAngles:
                 return q
         return self._solve(target, ref, None, None)
 
+    def nearest_inside(
+        self, angles_rad: np.ndarray, lower_rad: np.ndarray, upper_rad: np.ndarray
+    ) -> tuple[np.ndarray, float]:
+        """The angles inside the bounds (3,) [rad] whose orientation is nearest that of
+        ``angles_rad``, and the rotation between the two orientations [rad].
+
+        Near the singularity, clipping each angle into its range can turn the arm far (a
+        reading a tenth of a radian out along the singular direction is an orientation a
+        milliradian out); these angles turn it as little as the range allows."""
+        lo, hi = np.asarray(lower_rad, float), np.asarray(upper_rad, float)
+        target = self.rotation(np.asarray(angles_rad, dtype=float))
+        q = self._solve(target, np.clip(angles_rad, lo, hi), lo, hi)
+        return q, float(np.linalg.norm(self._error(q, target)[0]))
+
     def _solve(self, target, ref, lo, hi) -> np.ndarray:
         """Regularised Gauss-Newton toward ``target`` from ``ref``, in the box if given (an
         active set: joints at a bound with their step pointing out stay there, the others

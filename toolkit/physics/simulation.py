@@ -108,8 +108,14 @@ class Simulation:
         d, pm = self.data, self.physics
         return np.concatenate([d.qvel[pm.robot_dofs], d.qvel[pm.arm_dofs]])
 
-    def step(self, q_robot_rad: np.ndarray, qd_robot_rad_s: np.ndarray) -> None:
-        """One step with the robot's PD targets (6,) [rad] and (6,) [rad/s]."""
+    def step(
+        self, q_robot_rad: np.ndarray, qd_robot_rad_s: np.ndarray, integrate: bool = True
+    ) -> None:
+        """One step with the robot's PD targets (6,) [rad] and (6,) [rad/s].
+
+        ``integrate=False`` freezes the integral action for this step (it is there for the
+        arm's steady weight; a controller that integrated the person's pushes would wind up
+        against them and push back once they stop)."""
         d, pm, dist = self.data, self.physics, self.disturbance
         target = dist.robot_target(q_robot_rad, self.timestep_s)
         d.ctrl[pm.position_actuators] = target
@@ -121,7 +127,8 @@ class Simulation:
         )
         # Integral action: the arm's weight on the gripper would otherwise leave a steady error.
         # (of the target the actuators see: a lagging one must not wind the integral up)
-        self._error_integral += (target - d.qpos[self._robot_qpos]) * self.timestep_s
+        if integrate:
+            self._error_integral += (target - d.qpos[self._robot_qpos]) * self.timestep_s
         d.qfrc_applied[self._robot_dofs] = self._ki * self._error_integral
         if self.push is not None and self.push[0] <= d.time < self.push[1]:
             d.qfrc_applied[np.concatenate([pm.robot_dofs, pm.arm_dofs])] += self.push[2]
