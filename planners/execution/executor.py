@@ -99,6 +99,7 @@ SLIP_REPLAN_M = 2e-3  # the plan is repaired onto the estimated grasp once it is
 GIMBAL_RAD = 0.2  # abduction this near 90 deg: flexion and rotation are guarded as one rotation
 RETRY_HOLD_S = 0.2  # after a failed repair the robot holds this long before trying again [s]
 MAX_REPAIR_ATTEMPTS = 40  # recoveries of one task, reconnections included
+STOPPED_SCALE = 0.05  # time scaling this low: the force has stopped the trajectory
 RESTORE_FRACTION = 0.9  # speed is restored below this fraction of the slow-down level
 BRAKE_S = 0.1  # a robot the person moves is stopped over this long, not at once [s]
 
@@ -190,7 +191,7 @@ class _Task:
             self.yield_start = sim.time_s
             self.float_blocked = False
             self.brake = None
-            self.low_since = None
+            self.low_since = self.high_since = None
             self.event(YIELD, f"grasp force {force:.0f} N > {spec.force_yield_fraction:.0%} limit")
         if self.mode == "track":
             lo, hi = spec.force_slow_fraction * L, spec.force_yield_fraction * L
@@ -217,12 +218,19 @@ class _Task:
         self.rec.force(self.force)
 
     def _must_yield(self, force_n: float) -> bool:
-        """Whether the robot yields now: the force has stayed above the yield level for
-        ``yield_delay_s``. A shorter peak (a spasm) is a transient the robot carries, still:
-        floating through it would not lower the force (the robot's own inertia carries the
+        """Whether the robot yields now: the force has stayed above the yield level (or kept
+        the trajectory stopped) for ``yield_delay_s``. A shorter peak (a spasm) is a transient
+        the robot carries, still: floating through it would not lower the force (the robot's own inertia carries the
         impulse) but would turn it into a motion of the arm that has to be stopped later."""
         spec, t = self.spec, self.sim.time_s
-        if force_n <= spec.force_yield_fraction * self.limit_n:
+        # a force that keeps the time scaling at a stop (just under the yield level: a
+        # person who holds still, e.g. a stretch reflex) counts as above it
+        stopped = (
+            self.mode == "track"
+            and self.scale <= STOPPED_SCALE
+            and force_n > spec.force_slow_fraction * self.limit_n
+        )
+        if force_n <= spec.force_yield_fraction * self.limit_n and not stopped:
             self.high_since = None
             return False
         self.high_since = t if self.high_since is None else self.high_since
