@@ -392,7 +392,7 @@ def test_a_resisting_person_is_yielded_to_and_the_force_limit_holds(supine) -> N
     assert f.quasi_static_force_n > limit and not f.success, f.reason
 
 
-def test_a_short_impulse_is_carried_still_and_a_long_push_is_yielded_to(supine, short) -> None:
+def test_a_short_impulse_is_carried_still_not_floated(supine, short) -> None:
     """A spasm-like impulse (0.1 s, 20 N m at the elbow, 10 N m about each shoulder axis)
     lifts the grasp force over the yield level for less than ``yield_delay_s``: the robot
     carries it still, below the transient limit. Yielding at once (no delay) floats through

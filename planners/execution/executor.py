@@ -220,8 +220,9 @@ class _Task:
     def _must_yield(self, force_n: float) -> bool:
         """Whether the robot yields now: the force has stayed above the yield level (or kept
         the trajectory stopped) for ``yield_delay_s``. A shorter peak (a spasm) is a transient
-        the robot carries, still: floating through it would not lower the force (the robot's own inertia carries the
-        impulse) but would turn it into a motion of the arm that has to be stopped later."""
+        the robot carries, still: floating through it would not lower the force (the robot's
+        own inertia carries the impulse) but would turn it into a motion of the arm that has
+        to be stopped later."""
         spec, t = self.spec, self.sim.time_s
         # a force that keeps the time scaling at a stop (just under the yield level: a
         # person who holds still, e.g. a stretch reflex) counts as above it
@@ -612,22 +613,26 @@ def execute(
 
     def make_plan(c: ExecutionContext, x: object, k: int, first: bool = False) -> PlanResult:
         t = time.perf_counter()
+
+        def query(sys_: CoupledSystem, g: object, project: bool) -> PlanResult:
+            return plan(
+                sys_,
+                x,
+                g,
+                planner=planner,
+                space=space,
+                projector=projector,
+                time_limit_s=time_limit_s,
+                seed=seed + k,
+                options=options,
+                checker=checker,
+                project_start=project,
+            )
+
         systems = c.planning_systems
         for i, sys_ in enumerate(systems):
             try:
-                return plan(
-                    sys_,
-                    x,
-                    goal,
-                    planner=planner,
-                    space=space,
-                    projector=projector,
-                    time_limit_s=time_limit_s,
-                    seed=seed + k,
-                    options=options,
-                    checker=checker,
-                    project_start=project_start and first,
-                )
+                return query(sys_, goal, project_start and first)
             except (StateError, ProjectionError) as exc:
                 if i + 1 < len(systems):
                     continue  # inside the execution's margins: keep what the query allows
@@ -642,24 +647,11 @@ def execute(
                     reason = f"cannot plan from here: {exc}; no goal within the tolerance"
                     return _failed_plan(reason, time.perf_counter() - t)
                 try:
-                    r = plan(
-                        sys_,
-                        x,
-                        near,
-                        planner=planner,
-                        space=space,
-                        projector=projector,
-                        time_limit_s=time_limit_s,
-                        seed=seed + k,
-                        options=options,
-                        checker=checker,
-                    )
+                    r = query(sys_, near, False)
                 except (StateError, ProjectionError) as again:
                     return _failed_plan(f"cannot plan from here: {again}", time.perf_counter() - t)
-                moved = dataclasses.replace(
-                    r, stats={**r.stats, "goal_moved_m": _grasp_distance(ctx.system, near, goal)}
-                )
-                return moved
+                moved_m = _grasp_distance(ctx.system, near, goal)
+                return dataclasses.replace(r, stats={**r.stats, "goal_moved_m": moved_m})
         raise AssertionError("unreachable")  # pragma: no cover
 
     first = make_plan(ctx, start, 0, first=True)
