@@ -505,3 +505,47 @@ def test_a_trajectory_that_ends_away_from_the_goal_is_replanned(supine, short) -
     assert all("ended away from the goal" in ev.detail for ev in replans)
     assert not e.success and "budget (2) used up" in e.reason
     assert e.events[-1].action == ABORT
+
+
+def test_the_battery_table_counts_violations_by_the_measured_force() -> None:
+    """A "person resisting" task that held 381 N is a quasi-static violation, whatever ended
+    the task; a task whose peak is over the transient limit is a transient one; an overshoot
+    past the tolerance counts (the table used to count by the failure's reason)."""
+    from eval.experiments.battery_table import battery_rows
+
+    def record(seed, outcome, reason, quasi, peak, overshoot):
+        return {
+            "scene": "supine",
+            "condition": "spasms",
+            "seed": seed,
+            "outcome": outcome,
+            "reason": reason,
+            "task_success": outcome == "success",
+            "executed_time_s": 10.0,
+            "replan_latencies_s": [],
+            "initial_planning_time_s": 0.02,
+            "quasi_static_force_n": quasi,
+            "peak_grasp_force_n": peak,
+            "force_limit_n": 160.0,
+            "transient_force_limit_n": 320.0,
+            "max_rom_overshoot_rad": overshoot,
+            "rom_tolerance_rad": 0.005,
+            "slip_estimated_m": 0.0,
+            "slip_simulated_m": 0.0,
+            "real_time_factor": 4.0,
+            **{k: 0 for k in ("slowdowns", "holds", "yields", "repairs", "replans", "regrasps")},
+        }
+
+    rows = battery_rows(
+        [
+            record(0, "person resisting", "person resisting: yielded for 30 s", 381.0, 557.0, 0.0),
+            record(1, "success", "", 90.0, 330.0, 0.0),
+            record(2, "failed", "task time limit 180 s reached", 60.0, 100.0, 0.02),
+            record(3, "success", "", 150.0, 250.0, 0.004),
+        ]
+    )
+    (row,) = rows
+    assert row["quasi_static_violations"] == 1
+    assert row["transient_violations"] == 2
+    assert row["rom_overshoot_tasks"] == 1
+    assert row["success"] == 2 and row["person_resisting"] == 1
