@@ -19,7 +19,6 @@ carry the residual or the range-of-motion overshoot the measured state started w
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 
@@ -97,11 +96,6 @@ def certify_correction(system: CoupledSystem, path: np.ndarray) -> Certification
     return Certification(not reason, len(path), worst_p, worst_r, float(steps.max()), reason)
 
 
-@functools.lru_cache(maxsize=8)
-def _shoulder(system: CoupledSystem) -> ShoulderAngles:
-    return ShoulderAngles(system.model.tree)
-
-
 def _arm_path(
     x: np.ndarray, arm_rad: np.ndarray, projector, step_rad: float, max_waypoints: int = 4096
 ) -> np.ndarray | None:
@@ -161,7 +155,8 @@ def correct(
         if np.abs(inside - y[6:]).max() == 0.0:
             break
         if np.abs(inside[:3] - y[6:9]).max() > 0.0:  # the shoulder: turned as little as it can
-            inside[:3] = _shoulder(system).nearest_inside(y[6:9], lo[:3], hi[:3])[0]
+            shoulder = ShoulderAngles(system.model.tree)  # (the tree is the model's, cached)
+            inside[:3] = shoulder.nearest_inside(y[6:9], lo[:3], hi[:3])[0]
         dense = _arm_path(y, inside, proj, step)
         if dense is None:
             why = "no chart path back into the range"
