@@ -321,6 +321,32 @@ def test_the_shoulder_nearest_inside_its_range_agrees_with_a_second_solver(supin
     assert clipped > 5.0 * err  # ... clipping the reading would turn it far more
 
 
+def test_an_orientation_inside_the_range_reads_as_inside_from_a_reference_a_turn_away(
+    supine,
+) -> None:
+    """Near the gimbal the same orientation is flexion and rotation split another way or a
+    whole turn apart: a reading anchored to a reference half a turn off in each (as a plan's at
+    90 degrees of abduction is after a tremor) must still find the angles inside the range (it
+    read 2.9 mrad "past its range" for an arm inside it, seated seed 40, tremor 3 N m)."""
+    from toolkit.physics.shoulder import IN_RANGE_RAD, ShoulderAngles
+
+    m = supine.model
+    lo, hi = m.x_lower[6:9], m.x_upper[6:9]
+    sh = ShoulderAngles(m.tree)
+    rng = np.random.default_rng(3)
+    for _ in range(30):
+        inside = np.clip(lo + (hi - lo) * rng.random(3), lo + 0.05, hi - 0.05)
+        inside[1] = np.pi / 2 + rng.normal(0.0, 0.02)
+        reference = inside + np.array([np.pi, 0.0, -np.pi]) * rng.choice([-1, 1])
+        reference += rng.normal(0.0, 0.05, 3)
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, sh.rotation(inside).reshape(-1))
+        q = sh.angles(quat, reference, lo, hi)
+        assert sh.range_error_rad <= IN_RANGE_RAD, (inside, reference, sh.range_error_rad)
+        assert np.all(q >= lo - 1e-12) and np.all(q <= hi + 1e-12)
+        assert np.linalg.norm(pin.log3(sh.rotation(q).T @ sh.rotation(inside))) <= IN_RANGE_RAD
+
+
 # ---- timed paths checked between waypoints
 
 

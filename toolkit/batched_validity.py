@@ -3,7 +3,8 @@ once, with the same answer.
 
 A batch (N, 10) runs the one-state test's stages in its order, each on the states still standing:
 
-1. joint limits and range of motion: the same comparisons;
+1. joint limits and range of motion: the same comparisons (and, where the tolerances ask for
+   it, the room flexion and rotation keep near the shoulder's gimbal: `toolkit.gimbal`);
 2. the contact residual: `NumpyKinematics.contact_error` (equal to Pinocchio's to ~1e-15); the
    states within `RESIDUAL_BAND` of a tolerance are recomputed with the one-state formula;
 3. collisions. First, pair by pair, *witnesses* (large batches only): a moving body collides
@@ -50,6 +51,7 @@ from toolkit.geometry.collision_set import ROUND
 from toolkit.geometry.numpy_distances import NumpyDistances, Poses
 from toolkit.geometry.numpy_kinematics import NumpyKinematics
 from toolkit.geometry.pair_table import PairTable, build_pair_table, table_columns, tabulable
+from toolkit.gimbal import lacking_gimbal_room
 from toolkit.validity import REASONS
 
 if TYPE_CHECKING:
@@ -234,6 +236,9 @@ class BatchedValidity:
         first = np.argmax(outside, axis=1)
         reason[bad & (first < 6)] = "robot_limits"
         reason[bad & (first >= 6)] = "human_rom"
+        short = ~bad & lacking_gimbal_room(X, m.x_lower, m.x_upper, tol.gimbal_margin_rad)
+        reason[short] = "human_rom"
+        bad |= short
         live = np.flatnonzero(~bad)
         poses = None
         # 2. contact residual (on one walk of every joint, which the collisions reuse)

@@ -192,6 +192,9 @@ class ExecutionSpec:
             scene's test so that tracking errors do not touch [m].
         planning_rom_margin_rad: Plans keep the arm this far inside its range of motion, so that
             a tremor at a boundary does not cross it [rad].
+        planning_gimbal_margin_rad: ... and at least this much of the shoulder's orientation
+            (`toolkit.gimbal`: near 90 degrees of abduction a margin in the coordinates is
+            almost none in orientation) [rad].
         rom_guard_rad: The monitor holds when an arm joint comes this near its limit while
             pushed outward, beyond where the plan has it [rad].
         clearance_guard_m: The monitor holds and repairs when the smallest clearance falls
@@ -222,6 +225,7 @@ class ExecutionSpec:
     rom_tolerance_rad: float = bounded(0.0, 0.1)
     planning_collision_margin_m: float = bounded(0.0, 0.1)
     planning_rom_margin_rad: float = bounded(0.0, 0.5)
+    planning_gimbal_margin_rad: float = bounded(0.0, 0.1)
     rom_guard_rad: float = bounded(0.0, 0.5)
     clearance_guard_m: float = bounded(0.0, 0.1)
     force_slow_fraction: float = bounded(0.05, 1.0)

@@ -153,6 +153,8 @@ class Tolerances:
         goal_clearance_m: Clearance kept by sampled goals between arm and body/furniture [m].
         max_step_rad: Largest joint change between consecutive waypoints of a returned path [rad].
         collision_margin_m: Bodies nearer than this collide (so touching is a collision) [m].
+        gimbal_margin_rad: Near the shoulder's gimbal, flexion and rotation keep the room that
+            this much of orientation needs (`toolkit.gimbal`; 0, the default: none) [rad].
     """
 
     contact_pos_m: float
@@ -160,6 +162,7 @@ class Tolerances:
     goal_clearance_m: float
     max_step_rad: float
     collision_margin_m: float
+    gimbal_margin_rad: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -321,6 +324,7 @@ def _read_tolerances(t: Table) -> Tolerances:
         goal_clearance_m=t.number("goal_clearance_m", 0.0, 0.5),
         max_step_rad=t.number("max_step_rad", 1e-3, 1.0),
         collision_margin_m=t.number("collision_margin_m", 1e-6, 0.05),
+        gimbal_margin_rad=t.number("gimbal_margin_rad", 0.0, 0.1, default=0.0),
     )
     t.done()
     return tol

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from toolkit.constraint import ContactConstraint, finite_state
+from toolkit.gimbal import ABDUCTION, FLEXION, ROTATION, gimbal_room_rad, lacking_gimbal_room
 from toolkit.model import JOINT_NAMES, CoupledModel
 from toolkit.scene import Tolerances
 
@@ -58,7 +59,19 @@ class ValidityChecker:
         m = self.model
         bad = np.flatnonzero((x < m.x_lower) | (x > m.x_upper))
         if bad.size == 0:
-            return None
+            margin = self.tolerances.gimbal_margin_rad
+            if not lacking_gimbal_room(x, m.x_lower, m.x_upper, margin):
+                return None
+            need = float(gimbal_room_rad(x[ABDUCTION], margin))
+            room = {j: min(x[j] - m.x_lower[j], m.x_upper[j] - x[j]) for j in (FLEXION, ROTATION)}
+            j = min(room, key=room.get)
+            return ValidityResult(
+                False,
+                "human_rom",
+                f"{JOINT_NAMES[j]} = {x[j]:.4f} rad within {need:.4f} rad of its range at "
+                f"{JOINT_NAMES[ABDUCTION]} = {x[ABDUCTION]:.4f} rad (the shoulder's gimbal: "
+                f"{margin:g} rad of orientation needs that room)",
+            )
         i = int(bad[0])
         reason = "robot_limits" if i < 6 else "human_rom"
         return ValidityResult(

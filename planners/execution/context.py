@@ -108,13 +108,14 @@ def planning_system(
     scene = system.scene
     tol, spec, human = scene.tolerances, scene.execution, scene.human
     margin = max(tol.collision_margin_m, spec.planning_collision_margin_m if collision else 0)
+    gimbal = max(tol.gimbal_margin_rad, spec.planning_gimbal_margin_rad) if rom else 0.0
     rom = spec.planning_rom_margin_rad if rom else 0.0
-    if margin == tol.collision_margin_m and rom == 0.0:
+    if margin == tol.collision_margin_m and rom == 0.0 and gimbal == tol.gimbal_margin_rad:
         return system
     lower = tuple(lo + rom for lo in human.rom_lower_rad)
     upper = tuple(hi - rom for hi in human.rom_upper_rad)
     narrowed = dataclasses.replace(human, rom_lower_rad=lower, rom_upper_rad=upper)
-    wider = dataclasses.replace(tol, collision_margin_m=margin)
+    wider = dataclasses.replace(tol, collision_margin_m=margin, gimbal_margin_rad=gimbal)
     return CoupledSystem(dataclasses.replace(scene, tolerances=wider, human=narrowed))
 
 

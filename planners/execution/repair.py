@@ -153,6 +153,7 @@ def correct(
         lo, hi = ranged.model.x_lower[6:], ranged.model.x_upper[6:]
         inside = np.clip(y[6:], lo, hi)
         if np.abs(inside - y[6:]).max() == 0.0:
+            why = ""  # inside this range already (a recovery into the narrower one failed)
             break
         if np.abs(inside[:3] - y[6:9]).max() > 0.0:  # the shoulder: turned as little as it can
             shoulder = ShoulderAngles(system.model.tree)  # (the tree is the model's, cached)

@@ -9,6 +9,8 @@ angles nearest a reference (the timed plan's), by damped least squares.
 
 from __future__ import annotations
 
+import itertools
+
 import mujoco
 import numpy as np
 import pinocchio as pin
@@ -22,6 +24,7 @@ REFINEMENT = (3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5)  # the regularisation's contin
 IN_RANGE_RAD = 2e-3  # angles in range that reproduce the orientation this well are the reading
 EXACT_RAD = 2e-5  # the continuation stops once the orientation is reproduced this well [rad]
 _REFINE_ITERATIONS = 4
+_FALLBACK_STARTS = 8  # bounded solves tried again from the unbounded reading's equivalents
 
 
 class ShoulderAngles:
@@ -86,8 +89,7 @@ class ShoulderAngles:
         self.range_error_rad = 0.0
         if lower_rad is not None and upper_rad is not None:
             lo, hi = np.asarray(lower_rad, float), np.asarray(upper_rad, float)
-            q = self._solve(target, np.clip(ref, lo, hi), lo, hi)
-            self.range_error_rad = float(np.linalg.norm(self._error(q, target)[0]))
+            q, self.range_error_rad = self._inside(target, ref, lo, hi)
             if self.range_error_rad <= IN_RANGE_RAD:
                 return q
         return self._solve(target, ref, None, None)
@@ -102,9 +104,51 @@ class ShoulderAngles:
         reading a tenth of a radian out along the singular direction is an orientation a
         milliradian out); these angles turn it as little as the range allows."""
         lo, hi = np.asarray(lower_rad, float), np.asarray(upper_rad, float)
-        target = self.rotation(np.asarray(angles_rad, dtype=float))
-        q = self._solve(target, np.clip(angles_rad, lo, hi), lo, hi)
-        return q, float(np.linalg.norm(self._error(q, target)[0]))
+        angles = np.asarray(angles_rad, dtype=float)
+        return self._inside(self.rotation(angles), angles, lo, hi)
+
+    def _inside(self, target, ref, lo, hi) -> tuple[np.ndarray, float]:
+        """The angles in the box nearest ``ref`` whose orientation is nearest ``target``, and
+        the rotation left between them [rad].
+
+        Solved from the reference clipped into the box first. Where that leaves more than
+        `IN_RANGE_RAD`, the orientation may still be inside the range at angles far away:
+        near the singularity the same orientation is flexion and rotation split another way,
+        or a whole turn apart in each (a reading at rotation -1.76 rad with flexion 2.31 rad is
+        the orientation of -0.83 rad and 1.38 rad). So the bounded solve is tried again from
+        the unbounded reading's equivalents (each angle shifted by whole turns), each slid
+        along the angles' weakest direction as far into the box as it goes (the orientation
+        barely turns along it near the singularity), nearest the orientation first."""
+        q = self._solve(target, np.clip(ref, lo, hi), lo, hi)
+        err = float(np.linalg.norm(self._error(q, target)[0]))
+        if err <= IN_RANGE_RAD:
+            return q, err
+        free = self._solve(target, ref, None, None)
+        for start in self._starts_inside(target, free, lo, hi)[:_FALLBACK_STARTS]:
+            other = self._solve(target, start, lo, hi)
+            other_err = float(np.linalg.norm(self._error(other, target)[0]))
+            if other_err < err:
+                q, err = other, other_err
+                if err <= IN_RANGE_RAD:
+                    break
+        return q, err
+
+    def _starts_inside(self, target, free, lo, hi) -> list[np.ndarray]:
+        """Starts in the box for `_inside`, from the unbounded reading ``free`` (see there)."""
+        n = np.linalg.svd(self._error(free, target)[1])[2][-1]  # the weakest direction
+        scored = []
+        for shift in itertools.product((-2 * np.pi, 0.0, 2 * np.pi), repeat=3):
+            q = free + np.array(shift)
+            # the violation along q + t n is convex and piecewise linear: least at a breakpoint
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ts = np.concatenate([(lo - q) / n, (hi - q) / n, [0.0]])
+            ts = ts[np.isfinite(ts)]
+            moved = q[None, :] + ts[:, None] * n[None, :]
+            violation = (np.maximum(lo - moved, 0) + np.maximum(moved - hi, 0)).sum(axis=1)
+            start = np.clip(moved[int(np.lexsort((np.abs(ts), violation))[0])], lo, hi)
+            scored.append((float(np.linalg.norm(pin.log3(self.rotation(start).T @ target))), start))
+        scored.sort(key=lambda c: c[0])
+        return [c[1] for c in scored]
 
     def _solve(self, target, ref, lo, hi) -> np.ndarray:
         """Regularised Gauss-Newton toward ``target`` from ``ref``, in the box if given (an
