@@ -102,6 +102,7 @@ MAX_REPAIR_ATTEMPTS = 40  # recoveries of one task, reconnections included
 STOPPED_SCALE = 0.05  # time scaling this low: the force has stopped the trajectory
 RESTORE_FRACTION = 0.9  # speed is restored below this fraction of the slow-down level
 BRAKE_S = 0.1  # a robot the person moves is stopped over this long, not at once [s]
+FLOAT_CHECK_S = 0.004  # while floating, the margins are looked at this often, not per tick [s]
 
 
 @dataclass(frozen=True)
@@ -144,6 +145,8 @@ class _Task:
         self.limit_n = scene.physics.max_grasp_force_n
         self.dt = sim.timestep_s
         self.steps_per_tick = max(1, round(1.0 / (self.spec.monitor_rate_hz * self.dt)))
+        self.float_check_steps = max(1, round(FLOAT_CHECK_S / self.dt))
+        self.float_steps = 0
         self.rec = Record(ctx.system, self.steps_per_tick)
         self.events: list[Event] = []
         self.mode = "track"
@@ -190,6 +193,7 @@ class _Task:
             self.yields += 1
             self.yield_start = sim.time_s
             self.float_blocked = False
+            self.float_steps = 0
             self.brake = None
             self.low_since = self.high_since = None
             self.event(YIELD, f"grasp force {force:.0f} N > {spec.force_yield_fraction:.0%} limit")
@@ -214,6 +218,13 @@ class _Task:
             sim.step(*self._braking(), calm)
         else:  # yield: the robot floats and the person moves it (`Simulation.step_floating`)
             sim.step_floating(self.robot_speed)
+            # a person who held against the robot flings the arm once it floats: faster than
+            # the monitor's ticks, so the margins are looked at every few milliseconds
+            self.float_steps += 1
+            if self.float_steps % self.float_check_steps == 0:
+                ahead_s = 2.0 * self.float_check_steps * self.dt + 0.5 * BRAKE_S
+                if self._at_margin(self.read_state(None), ahead_s):
+                    self._block_float()
         self.force = sim.grasp_force_n()
         self.rec.force(self.force)
 
@@ -287,12 +298,8 @@ class _Task:
             self.abort(f"task time limit {spec.task_time_limit_s:g} s reached")
         if self.mode == "yield":
             force = sim.grasp_force_n()
-            if not self.float_blocked and self._at_margin(x):
-                # floating further would let the arm past its range or into a collision (a push
-                # on the robot itself moves it too): hold here, and resume below the yield level
-                self.float_blocked = True
-                v0 = np.clip(sim.robot_velocity(), -self.robot_speed, self.robot_speed)
-                self.brake = (sim.time_s, sim.robot_position(), v0)
+            if not self.float_blocked and self._at_margin(x, self._tick_ahead_s()):
+                self._block_float()
             low = spec.force_yield_fraction if self.float_blocked else spec.force_resume_fraction
             if force < low * self.limit_n:
                 self.low_since = t if self.low_since is None else self.low_since
@@ -333,20 +340,34 @@ class _Task:
         planned = self.sim.physics.shoulder.nearest_inside(ref[6:9], m.x_lower[6:9], m.x_upper[6:9])
         return err > planned[1] + 0.25 * tol
 
-    def _at_margin(self, x: np.ndarray) -> bool:
+    def _block_float(self) -> None:
+        """Floating further would let the arm past its range or into a collision (a push on
+        the robot itself moves it too): brake to a stop and hold there (it resumes below the
+        yield level)."""
+        sim = self.sim
+        self.float_blocked = True
+        v0 = np.clip(sim.robot_velocity(), -self.robot_speed, self.robot_speed)
+        self.brake = (sim.time_s, sim.robot_position(), v0)
+
+    def _tick_ahead_s(self) -> float:
+        """The monitor's next two ticks and the braking distance [s]."""
+        return 2.0 * self.steps_per_tick * self.dt + 0.5 * BRAKE_S
+
+    def _at_margin(self, x: np.ndarray, ahead_s: float) -> bool:
         """Whether, at the speed it moves, an arm joint will be within ``rom_guard_rad`` of its
-        range (or the shoulder past it) or the clearance below ``clearance_guard_m`` before the
-        monitor's next two ticks."""
+        range (or the shoulder, its orientation extrapolated, past it) or the clearance below
+        ``clearance_guard_m`` within ``ahead_s`` [s]."""
         spec, m, sim = self.spec, self.ctx.system.model, self.sim
-        ahead_s = 2.0 * self.steps_per_tick * self.dt + 0.5 * BRAKE_S  # (its braking distance)
         arm = x[6:]
         room = np.minimum(arm - m.x_lower[6:], m.x_upper[6:] - arm)
         arm_speed = float(np.abs(sim.velocity()[6:]).max())
         grasp_speed = float(np.linalg.norm(sim.robot_jacobian()[:3] @ sim.robot_velocity()))
+        tol = 0.5 * spec.rom_tolerance_rad
         return bool(
             room.min() < spec.rom_guard_rad + arm_speed * ahead_s
-            or sim.shoulder_range_error_rad > 0.5 * spec.rom_tolerance_rad
+            or sim.shoulder_range_error_rad > tol
             or self.rec.last_clearance < spec.clearance_guard_m + grasp_speed * ahead_s
+            or sim.shoulder_range_error_ahead_rad(ahead_s, m.x_lower, m.x_upper) > tol
         )
 
     def _guard(self, x: np.ndarray, ref: np.ndarray) -> str:

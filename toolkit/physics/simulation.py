@@ -102,6 +102,21 @@ class Simulation:
         self.shoulder_range_error_rad = pm.shoulder.range_error_rad if lo is not None else 0.0
         return np.concatenate([q[pm.robot_qpos], shoulder, [q[pm.elbow_qpos]]])
 
+    def shoulder_range_error_ahead_rad(
+        self, ahead_s: float, lower: np.ndarray, upper: np.ndarray
+    ) -> float:
+        """How far past ``lower``..``upper`` (10,) the shoulder will be in ``ahead_s`` [s] at
+        its present angular velocity [rad]: the orientation extrapolated, read as `state` reads
+        it (near 90 degrees of abduction the angles' room says nothing of the orientation's)."""
+        pm = self.physics
+        R = np.empty(9)
+        mujoco.mju_quat2Mat(R, self.data.qpos[pm.shoulder_qpos : pm.shoulder_qpos + 4])
+        omega = self.data.qvel[self._arm_dofs][:3]  # the ball joint's: in the upper arm's frame
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, (R.reshape(3, 3) @ pin.exp3(omega * ahead_s)).reshape(-1))
+        pm.shoulder.angles(quat, self._reference, lower[6:9], upper[6:9])
+        return pm.shoulder.range_error_rad
+
     def velocity(self) -> np.ndarray:
         """The robot's joint speeds (6) [rad/s], the shoulder's angular velocity in the upper
         arm's frame (3) and the elbow's speed (1) [rad/s]."""
