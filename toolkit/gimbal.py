@@ -6,10 +6,11 @@ moving them the opposite ways by ``d`` turns the arm by only about ``d |cos(abdu
 state whose rotation is 0.05 rad inside its range at 93 degrees of abduction is then about
 2.6 mrad, as an orientation, from the edge of the range: a tremor carried through the robot's
 compliance turns it past. A plan that is to keep ``margin_rad`` of orientation to the edge
-needs about ``margin_rad / |cos(abduction)|`` of room in flexion and in rotation there;
-`GIMBAL_ROOM_CAP_RAD` bounds the need at the singularity itself, where the same orientation
-is also reached by splitting flexion and rotation another way, so that a plan may still cross
-90 degrees of abduction with both well inside their ranges.
+needs about ``margin_rad / |cos(abduction)|`` of room in flexion and in rotation there.
+At 90 degrees itself no room is enough: the box of angles does not reach every direction out
+of the singular orientation (see docs/execution.md, "Where it still fails"). So the need is
+capped at `GIMBAL_ROOM_CAP_RAD`, and a plan may still cross 90 degrees of abduction, with
+flexion and rotation well inside their ranges, where the most directions stay inside.
 
 `lacking_gimbal_room` is the test, for one state or a batch; the validity checkers apply it
 when the system's tolerances ask for it (``Tolerances.gimbal_margin_rad``, the execution's

@@ -222,7 +222,7 @@ class _Task:
             # the monitor's ticks, so the margins are looked at every few milliseconds
             self.float_steps += 1
             if self.float_steps % self.float_check_steps == 0:
-                ahead_s = 2.0 * self.float_check_steps * self.dt + 0.5 * BRAKE_S
+                ahead_s = self._ahead_s(self.float_check_steps)
                 if self._at_margin(self.read_state(None), ahead_s):
                     self._block_float()
         self.force = sim.grasp_force_n()
@@ -298,7 +298,7 @@ class _Task:
             self.abort(f"task time limit {spec.task_time_limit_s:g} s reached")
         if self.mode == "yield":
             force = sim.grasp_force_n()
-            if not self.float_blocked and self._at_margin(x, self._tick_ahead_s()):
+            if not self.float_blocked and self._at_margin(x, self._ahead_s(self.steps_per_tick)):
                 self._block_float()
             low = spec.force_yield_fraction if self.float_blocked else spec.force_resume_fraction
             if force < low * self.limit_n:
@@ -349,9 +349,10 @@ class _Task:
         v0 = np.clip(sim.robot_velocity(), -self.robot_speed, self.robot_speed)
         self.brake = (sim.time_s, sim.robot_position(), v0)
 
-    def _tick_ahead_s(self) -> float:
-        """The monitor's next two ticks and the braking distance [s]."""
-        return 2.0 * self.steps_per_tick * self.dt + 0.5 * BRAKE_S
+    def _ahead_s(self, steps: int) -> float:
+        """How far ahead a margin is looked for when it is looked at every ``steps`` physics
+        steps: the next two looks and the braking distance [s]."""
+        return 2.0 * steps * self.dt + 0.5 * BRAKE_S
 
     def _at_margin(self, x: np.ndarray, ahead_s: float) -> bool:
         """Whether, at the speed it moves, an arm joint will be within ``rom_guard_rad`` of its

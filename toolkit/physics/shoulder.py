@@ -16,8 +16,9 @@ import numpy as np
 import pinocchio as pin
 
 from toolkit.geometry.tree import KinematicTree
+from toolkit.gimbal import ABDUCTION, FLEXION, ROTATION
 
-SHOULDER_COLUMNS = (6, 7, 8)
+SHOULDER_COLUMNS = (FLEXION, ABDUCTION, ROTATION)
 REGULARIZATION = 0.01  # [rad of orientation per rad of angle] see `ShoulderAngles.angles`
 _ITERATIONS = 30
 REFINEMENT = (3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5)  # the regularisation's continuation
@@ -89,9 +90,10 @@ class ShoulderAngles:
         self.range_error_rad = 0.0
         if lower_rad is not None and upper_rad is not None:
             lo, hi = np.asarray(lower_rad, float), np.asarray(upper_rad, float)
-            q, self.range_error_rad = self._inside(target, ref, lo, hi)
+            q, self.range_error_rad, free = self._inside(target, ref, lo, hi)
             if self.range_error_rad <= IN_RANGE_RAD:
                 return q
+            return free
         return self._solve(target, ref, None, None)
 
     def nearest_inside(
@@ -105,11 +107,12 @@ class ShoulderAngles:
         milliradian out); these angles turn it as little as the range allows."""
         lo, hi = np.asarray(lower_rad, float), np.asarray(upper_rad, float)
         angles = np.asarray(angles_rad, dtype=float)
-        return self._inside(self.rotation(angles), angles, lo, hi)
+        return self._inside(self.rotation(angles), angles, lo, hi)[:2]
 
-    def _inside(self, target, ref, lo, hi) -> tuple[np.ndarray, float]:
-        """The angles in the box nearest ``ref`` whose orientation is nearest ``target``, and
-        the rotation left between them [rad].
+    def _inside(self, target, ref, lo, hi) -> tuple[np.ndarray, float, np.ndarray | None]:
+        """The angles in the box nearest ``ref`` whose orientation is nearest ``target``, the
+        rotation left between them [rad], and the unbounded reading nearest ``ref`` where it was
+        needed (None where the first solve was inside `IN_RANGE_RAD`).
 
         Solved from the reference clipped into the box first. Where that leaves more than
         `IN_RANGE_RAD`, the orientation may still be inside the range at angles far away:
@@ -122,7 +125,7 @@ class ShoulderAngles:
         q = self._solve(target, np.clip(ref, lo, hi), lo, hi)
         err = float(np.linalg.norm(self._error(q, target)[0]))
         if err <= IN_RANGE_RAD:
-            return q, err
+            return q, err, None
         free = self._solve(target, ref, None, None)
         for start in self._starts_inside(target, free, lo, hi)[:_FALLBACK_STARTS]:
             other = self._solve(target, start, lo, hi)
@@ -131,7 +134,7 @@ class ShoulderAngles:
                 q, err = other, other_err
                 if err <= IN_RANGE_RAD:
                     break
-        return q, err
+        return q, err, free
 
     def _starts_inside(self, target, free, lo, hi) -> list[np.ndarray]:
         """Starts in the box for `_inside`, from the unbounded reading ``free`` (see there)."""
