@@ -93,3 +93,14 @@ def test_the_batched_test_applies_the_gimbal_margin_as_the_one_state_test(supine
     assert not any(
         r is not None and "gimbal" in r.detail for r in map(supine.validity.within_limits, X)
     )
+
+
+def test_a_planning_fallback_never_drops_the_scene_s_own_gimbal_margin(supine) -> None:
+    """The fallback without the execution's range-of-motion margins keeps the scene's own
+    ``gimbal_margin_rad`` (it used to set it to 0: looser than the scene's own test)."""
+    tol = dataclasses.replace(supine.scene.tolerances, gimbal_margin_rad=0.003)
+    own = CoupledSystem(dataclasses.replace(supine.scene, tolerances=tol))
+    assert planning_system(own, rom=False).scene.tolerances.gimbal_margin_rad == 0.003
+    assert planning_system(own).scene.tolerances.gimbal_margin_rad == max(
+        0.003, own.scene.execution.planning_gimbal_margin_rad
+    )

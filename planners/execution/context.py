@@ -108,7 +108,7 @@ def planning_system(
     scene = system.scene
     tol, spec, human = scene.tolerances, scene.execution, scene.human
     margin = max(tol.collision_margin_m, spec.planning_collision_margin_m if collision else 0)
-    gimbal = max(tol.gimbal_margin_rad, spec.planning_gimbal_margin_rad) if rom else 0.0
+    gimbal = max(tol.gimbal_margin_rad, spec.planning_gimbal_margin_rad if rom else 0.0)
     rom = spec.planning_rom_margin_rad if rom else 0.0
     if margin == tol.collision_margin_m and rom == 0.0 and gimbal == tol.gimbal_margin_rad:
         return system
