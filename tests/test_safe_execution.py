@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import json
+import math
 
 import mujoco
 import numpy as np
@@ -206,6 +207,32 @@ def test_disturbances_combine_and_unknown_ones_are_refused(supine) -> None:
     for bad in ("quake", "tremor+quake", "none+tremor"):
         with pytest.raises(UnknownNameError):
             Disturbance(bad, spec, 1.0, np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("scene_name", ["supine", "seated"])
+def test_spasticity_reproduces_the_measured_elbow_resistance(scene_name) -> None:
+    """The source's protocol (Sci Rep 2017, PMC5345015): the elbow, at rest, is extended 50 deg
+    at a constant 5 or 100 deg/s; the peak resisting torque was 2.82 +- 0.41 and 6.28 +- 1.01
+    N m in 14 persons with chronic hemiplegia. The model's arm rests at the reflex's static
+    threshold (no reflex at rest, the strongest start the protocol allows). Checked for the
+    scene's defaults and the battery's condition, and the battery's stress condition is above
+    the measured range at both speeds."""
+    scene = load_scene(scene_name)
+    battery = load_battery("clinical")
+
+    def peak_nm(spec, speed_deg_s: float) -> float:
+        v = math.radians(speed_deg_s)
+        disturbance = Disturbance("spasticity", spec, 1.0, np.random.default_rng(0))
+        rest = spec.spasticity_threshold_rad
+        elbows = rest - np.linspace(0.0, math.radians(50.0), 201)
+        velocity = np.array([0.0, 0.0, 0.0, -v])  # extension: the flexors stretch
+        return max(disturbance.arm_torque_nm(0.0, velocity, e)[3] for e in elbows)
+
+    for spec in (scene.disturbances, battery.condition("spasticity").apply(scene).disturbances):
+        assert abs(peak_nm(spec, 5.0) - 2.82) <= 0.41
+        assert abs(peak_nm(spec, 100.0) - 6.28) <= 1.01
+    stress = battery.condition("spasticity 5x the measured").apply(scene).disturbances
+    assert peak_nm(stress, 5.0) > 2.82 + 0.41 and peak_nm(stress, 100.0) > 6.28 + 1.01
 
 
 def test_battery_conditions_and_persons_apply_as_data(tmp_path) -> None:
