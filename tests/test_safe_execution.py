@@ -602,3 +602,99 @@ def test_the_battery_table_counts_violations_by_the_measured_force() -> None:
     assert row["transient_violations"] == 2
     assert row["rom_overshoot_tasks"] == 1
     assert row["success"] == 2 and row["person_resisting"] == 1
+
+
+# ---- margins at the shoulder's gimbal: a goal inside them, a correction's timing
+
+GIMBAL_GOAL_SEED = 17  # a seated goal at 98 degrees of abduction, rotation 0.02 rad from its range
+
+
+def test_a_goal_inside_the_margins_is_moved_into_them_within_half_the_tolerance(seated) -> None:
+    """The goal keeps too little room near the gimbal for the plans' margins: the moved goal
+    is valid with them, within half the goal tolerance, and turns the shoulder no further than
+    the coordinates clipped into the same narrowed box would (an independent candidate)."""
+    from planners.execution.goal import at_goal, goal_inside_margins
+    from toolkit.gimbal import gimbal_room_rad
+    from toolkit.physics.shoulder import ShoulderAngles
+
+    ctx = ExecutionContext.of(seated)
+    goal = sample_goal(
+        seated, np.random.default_rng(GIMBAL_GOAL_SEED), reference=seated.rest_state()
+    )
+    assert not ctx.planning.validity.is_valid(goal).valid and seated.validity.is_valid(goal).valid
+    moved = goal_inside_margins(seated, ctx.planning, goal)
+    assert moved is not None
+    assert ctx.planning.validity.is_valid(moved).valid and at_goal(seated, moved, goal, 0.5)
+    np.testing.assert_allclose(moved[9], goal[9])  # the elbow had room: it stays
+    m, shoulder = ctx.planning.model, ShoulderAngles(seated.model.tree)
+    need = float(gimbal_room_rad(moved[7], ctx.planning.scene.tolerances.gimbal_margin_rad))
+    lo, hi = m.x_lower[6:9].copy(), m.x_upper[6:9].copy()
+    lo[[0, 2]] += need
+    hi[[0, 2]] -= need
+    clipped = np.clip(goal[6:9], lo, hi)
+
+    def turn(a: np.ndarray) -> float:
+        return float(
+            np.linalg.norm(pin.log3(shoulder.rotation(a).T @ shoulder.rotation(goal[6:9])))
+        )
+
+    assert turn(moved[6:9]) <= turn(clipped) + 1e-9
+
+
+def test_executing_to_a_goal_inside_the_margins_says_where_it_planned_to(seated) -> None:
+    from planners.execution.actions import NOTE
+    from planners.execution.goal import goal_inside_margins
+
+    goal = sample_goal(
+        seated, np.random.default_rng(GIMBAL_GOAL_SEED), reference=seated.rest_state()
+    )
+    run = execute(seated, seated.rest_state(), goal, seed=GIMBAL_GOAL_SEED, disturbance="none")
+    notes = [
+        e.detail
+        for e in run.events
+        if e.action == NOTE and "inside the execution's margins" in e.detail
+    ]
+    assert run.success and len(notes) == 1 and "mm from the given one" in notes[0]
+    moved = goal_inside_margins(seated, ExecutionContext.of(seated).planning, goal)
+    assert run.goal_moved_m == pytest.approx(
+        np.linalg.norm(
+            seated.model.transform_grasp_human_to_world(moved).translation
+            - seated.model.transform_grasp_human_to_world(goal).translation
+        )
+    )
+    assert 0.0 < run.goal_moved_m <= 0.5 * seated.scene.execution.goal_tolerance_m
+
+
+def test_a_timed_correction_adds_no_residual_between_its_waypoints(seated) -> None:
+    """Near the gimbal a recovery turns flexion and rotation by much more than the robot moves; a
+    spline through such a path leaves the manifold between waypoints (by more than between the
+    samples the rest is checked at), and the robot's reference, which is what holds the arm,
+    then turns the arm past its range while the sample's angles are not. The timed correction
+    keeps the residual of every sample within the waypoints' own plus
+    `CORRECTION_RESIDUAL_SLACK`, where the plain spline does not."""
+    from planners.execution.timed_path import (
+        CORRECTION_RESIDUAL_SLACK,
+        _short_grid,
+        timed_correction,
+    )
+    from planners.timing import time_parameterize
+
+    ctx = ExecutionContext.of(seated)
+    m, proj = seated.model, seated.projector("analytic")
+    goal = sample_goal(
+        seated, np.random.default_rng(GIMBAL_GOAL_SEED), reference=seated.rest_state()
+    )
+    arm = goal[6:].copy()
+    arm[2] = m.x_lower[8] - 0.02  # the rotation past its range at 98 degrees of abduction
+    q_R, _ = proj.robot_for_arm(arm, goal[:6])
+    x = np.concatenate([q_R + np.array([0.0, 0.0, 0.0, 0.0, 0.001, -0.001]), arm])
+    corr = correct(seated, ctx.planning, x, 0.1)
+    assert corr.success and corr.recovered_rom and len(corr.path) > 3
+
+    def worst_rot(positions: np.ndarray) -> float:
+        return max(seated.constraint.error(p).rot_rad for p in positions)
+
+    cap = worst_rot(corr.path) + CORRECTION_RESIDUAL_SLACK[1]
+    spline = time_parameterize(seated, corr.path, _short_grid(corr.path))
+    assert worst_rot(spline.positions) > cap  # what the check is there for
+    assert worst_rot(timed_correction(seated, corr.path).positions) <= cap + 1e-9

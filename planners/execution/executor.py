@@ -31,8 +31,12 @@ it (**abort**).
 Every action is an `Event` with its simulated time.
 
 Plans keep the scene's ``execution.planning_collision_margin_m`` from collisions and
-``planning_rom_margin_rad`` inside the range of motion (`ExecutionContext.planning`); where a
-start or goal lies inside those margins they fall back to the scene's own limits.
+``planning_rom_margin_rad`` inside the range of motion, with the shoulder's orientation
+``planning_gimbal_margin_rad`` from its range near the gimbal (`ExecutionContext.planning`). A
+goal inside those margins is moved to the state inside them whose shoulder turns least, within
+half the goal tolerance (`planners.execution.goal.goal_inside_margins`; an event says so, and
+success is judged on the goal given); where there is none, or the start lies inside the
+margins, the plan falls back to the scene's own limits.
 
 The shoulder has a gimbal singularity at 90 degrees of abduction, so drift is judged on the
 robot's joints and the grasp, not on the arm's coordinates.
@@ -53,7 +57,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 
 from planners.checker_mode import StateChecker
 from planners.execution.actions import (
@@ -70,6 +73,12 @@ from planners.execution.actions import (
     Event,
 )
 from planners.execution.context import ExecutionContext, execution_context
+from planners.execution.goal import (
+    at_goal,
+    goal_inside_margins,
+    goal_within_tolerance,
+    grasp_distance_m,
+)
 from planners.execution.record import Record
 from planners.execution.repair import correct, reconnect
 from planners.execution.result import ExecutionResult
@@ -173,6 +182,7 @@ class _Task:
         self.force = 0.0  # the grasp force after the last step [N]
         self.last_x = np.zeros(10)  # the state the monitor read last
         self.robot_speed = joint_limits(ctx.system)[0][:6]  # the care speed limits [rad/s]
+        self.goal_moved_m = 0.0  # the first plan's goal from the goal given [m]
 
     # ---- bookkeeping
     def event(self, action: str, detail: str) -> None:
@@ -324,7 +334,7 @@ class _Task:
         if self.t_traj >= self.traj.duration_s:
             self.ended_at = t if self.ended_at is None else self.ended_at
             if t - self.ended_at >= SETTLE_S:
-                if _at_goal(self.base.system, x, self.goal_x):
+                if at_goal(self.base.system, x, self.goal_x):
                     return "at goal"
                 return "trajectory ended away from the goal"
         return ""
@@ -525,10 +535,7 @@ class _Task:
             action, segment, rest = REPLAN, corr.end[None], p.path
             detail = f"{why}: new plan of {len(p.path)} waypoints"
             if "goal_moved_m" in p.stats:
-                detail += (
-                    f" to a goal {p.stats['goal_moved_m'] * 1e3:.1f} mm from the given one (that"
-                    " one cannot be held with the grasp where it is; within the goal tolerance)"
-                )
+                detail += f" to {_moved_goal_words(p)}"
         else:
             segment, rest = joined
         if corr.recovered_rom:
@@ -656,6 +663,19 @@ def execute(
             try:
                 return query(sys_, goal, project_start and first)
             except (StateError, ProjectionError) as exc:
+                if i == 0 and len(systems) > 1 and getattr(exc, "name", "") == "goal":
+                    # the goal inside the margins: a goal within half the tolerance that keeps
+                    # them, rather than a whole plan without them
+                    near = goal_inside_margins(c.system, sys_, goal)
+                    if near is not None:
+                        try:
+                            r = query(sys_, near, project_start and first)
+                        except (StateError, ProjectionError):
+                            pass
+                        else:
+                            moved = {"goal_moved_m": grasp_distance_m(c.system, near, goal)}
+                            moved["goal_moved_into_margins"] = True
+                            return dataclasses.replace(r, stats={**r.stats, **moved})
                 if i + 1 < len(systems):
                     continue  # inside the execution's margins: keep what the query allows
                 if first:
@@ -664,7 +684,7 @@ def execute(
                     return _failed_plan(f"cannot plan from here: {exc}", time.perf_counter() - t)
                 # the goal cannot be held with the grasp where it is now (a slipped cuff puts
                 # the robot elsewhere): a goal within the task's own tolerance of it
-                near = _goal_within_tolerance(ctx.system, sys_, goal, seed + k)
+                near = goal_within_tolerance(ctx.system, sys_, goal, seed + k)
                 if near is None:
                     reason = f"cannot plan from here: {exc}; no goal within the tolerance"
                     return _failed_plan(reason, time.perf_counter() - t)
@@ -672,7 +692,7 @@ def execute(
                     r = query(sys_, near, False)
                 except (StateError, ProjectionError) as again:
                     return _failed_plan(f"cannot plan from here: {again}", time.perf_counter() - t)
-                moved_m = _grasp_distance(ctx.system, near, goal)
+                moved_m = grasp_distance_m(ctx.system, near, goal)
                 return dataclasses.replace(r, stats={**r.stats, "goal_moved_m": moved_m})
         raise AssertionError("unreachable")  # pragma: no cover
 
@@ -684,6 +704,9 @@ def execute(
     goal_x = ctx.system.model.check_state(goal, "goal")
     goal_point = ctx.system.model.transform_grasp_human_to_world(goal_x).translation
     task = _Task(ctx, sim, goal_x, make_plan, plans, hold_s)
+    if plans[-1].success and "goal_moved_m" in plans[-1].stats:
+        task.goal_moved_m = float(plans[-1].stats["goal_moved_m"])
+        task.events.append(Event(0.0, NOTE, f"planned to {_moved_goal_words(plans[-1])}"))
     if push is not None:
         sim.push = (push.time_s, push.time_s + push.duration_s, np.asarray(push.torque_nm))
         task.events.append(Event(push.time_s, NOTE, "push injected"))
@@ -775,6 +798,7 @@ def _result(ctx, task, plans, first, reason, name, scale, seed, planner, goal_po
         checker_acceptance_rate=accepted / judged if judged else None,
         slip_simulated_m=sim.slip_m,
         slip_estimated_m=task.slip_est,
+        goal_moved_m=task.goal_moved_m,
         events=tuple(sorted(task.events, key=lambda e: e.time_s)),
     )
 
@@ -785,49 +809,14 @@ def _failed_plan(reason: str, seconds: float) -> PlanResult:
     return PlanResult(False, reason, e, seconds, 0, 0, (), nan, nan, "", "", "", "", 0)
 
 
-GOAL_SEARCH_TRIES = 300  # arm poses tried around an unreachable goal
-GOAL_SEARCH_RAD = 0.15  # the largest change of an arm angle tried [rad]
-
-
-def _grasp_distance(system: CoupledSystem, a: np.ndarray, b: object) -> float:
-    """How far apart the grasp points of states ``a`` and ``b`` are [m]."""
-    m = system.model
-    pa = m.transform_grasp_human_to_world(np.asarray(a, dtype=float)).translation
-    pb = m.transform_grasp_human_to_world(np.asarray(b, dtype=float)).translation
-    return float(np.linalg.norm(pa - pb))
-
-
-def _goal_within_tolerance(
-    base: CoupledSystem, system: CoupledSystem, goal: object, seed: int
-) -> np.ndarray | None:
-    """A valid state of ``system`` whose arm is within half the task's goal tolerance of
-    ``goal``'s (`_at_goal` on ``base``, the scene's grasp), nearest first: arm angles perturbed
-    by up to `GOAL_SEARCH_RAD`, growing, the robot solved for each; or None."""
-    g = np.asarray(goal, dtype=float)
-    proj = system.projector("analytic")
-    m = system.model
-    rng = np.random.default_rng([seed, 7])
-    for k in range(GOAL_SEARCH_TRIES):
-        r = GOAL_SEARCH_RAD * (k + 1) / GOAL_SEARCH_TRIES
-        arm = np.clip(g[6:] + rng.uniform(-r, r, 4), m.x_lower[6:], m.x_upper[6:])
-        q_R, _ = proj.robot_for_arm(arm, g[:6])
-        if q_R is None:
-            continue
-        x = np.concatenate([q_R, arm])
-        if _at_goal(base, x, g, 0.5) and system.validity.is_valid(x).valid:
-            return x
-    return None
-
-
-def _at_goal(
-    system: CoupledSystem, x: np.ndarray, goal_x: np.ndarray, fraction: float = 1.0
-) -> bool:
-    """Whether ``x`` is within ``fraction`` of the scene's goal tolerances of ``goal_x``."""
-    spec = system.scene.execution
-    a = system.model.transform_grasp_human_to_world(x)
-    b = system.model.transform_grasp_human_to_world(goal_x)
-    d = np.linalg.norm(a.translation - b.translation)
-    angle = np.linalg.norm(pin.log3(a.rotation.T @ b.rotation))
-    return bool(
-        d <= fraction * spec.goal_tolerance_m and angle <= fraction * spec.goal_tolerance_rad
+def _moved_goal_words(p: PlanResult) -> str:
+    """Where a plan's goal was moved to, and why, in words."""
+    why = (
+        "the given one lies inside the execution's margins"
+        if p.stats.get("goal_moved_into_margins")
+        else "the given one cannot be held with the grasp where it is"
+    )
+    return (
+        f"a goal {p.stats['goal_moved_m'] * 1e3:.1f} mm from the given one ({why}; within half"
+        " the goal tolerance)"
     )

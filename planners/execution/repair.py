@@ -59,16 +59,21 @@ def rom_overshoot_rad(system: CoupledSystem, x: np.ndarray) -> float:
     return float(max(0.0, np.max(m.x_lower[6:] - x[6:]), np.max(x[6:] - m.x_upper[6:])))
 
 
-def certify_correction(system: CoupledSystem, path: np.ndarray) -> Certification:
+def certify_correction(
+    system: CoupledSystem, path: np.ndarray, residual_cap: tuple[float, float] | None = None
+) -> Certification:
     """Check a correction path from a measured state: robot limits, collisions and the step
     bound at every waypoint; the contact residual never above the larger of the tolerance and the
-    first waypoint's, the range-of-motion overshoot never growing, and the last waypoint valid."""
+    first waypoint's (nor above ``residual_cap``, (m, rad), where given), the range-of-motion
+    overshoot never growing, and the last waypoint valid."""
     tol = system.scene.tolerances
     m = system.model
     path = np.asarray(path, dtype=float)
     first = system.constraint.error(path[0])
     pos_cap = max(tol.contact_pos_m, first.pos_m) + 1e-9
     rot_cap = max(tol.contact_rot_rad, first.rot_rad) + 1e-9
+    if residual_cap is not None:
+        pos_cap, rot_cap = min(pos_cap, residual_cap[0]), min(rot_cap, residual_cap[1])
     worst_p = worst_r = 0.0
     overshoot = rom_overshoot_rad(system, path[0]) + 1e-9
     reason = ""

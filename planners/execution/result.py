@@ -69,6 +69,9 @@ class ExecutionResult:
         checker_acceptance_rate: Share of states the learned checker accepted, or None.
         slip_simulated_m: How far the simulated cuff slid along the forearm [m].
         slip_estimated_m: The monitor's last estimate of it [m].
+        goal_moved_m: How far the first plan's goal holds the grasp from the goal given [m]:
+            0, or a goal inside the execution's margins moved into them (an event says so;
+            success and ``goal_error_m`` are judged on the goal given).
         events: What the monitor did when (`planners.execution.Event`).
     """
 
@@ -116,6 +119,7 @@ class ExecutionResult:
     checker_acceptance_rate: float | None
     slip_simulated_m: float
     slip_estimated_m: float
+    goal_moved_m: float = 0.0
     events: tuple[Event, ...] = field(default_factory=tuple)
 
     @property

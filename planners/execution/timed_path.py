@@ -24,6 +24,11 @@ from toolkit import CoupledSystem, TimingError
 from toolkit.batched_validity import batched_validity
 
 REFINEMENTS = 2  # times a path is made denser before a failing sample is an error
+# between a correction's waypoints the contact residual may exceed theirs by at most this much
+# (m, rad): the robot's reference is what holds the arm, so a sample off the manifold turns the
+# physical arm away from the angles the sample has (near the shoulder's gimbal a few milliradians
+# of it are past the range while the sample's angles are not)
+CORRECTION_RESIDUAL_SLACK = (1e-4, 1e-3)
 
 
 def check_indices(traj: Trajectory, spacing_rad: float) -> np.ndarray:
@@ -81,7 +86,8 @@ def timed_path(system: CoupledSystem, path: np.ndarray, short: bool = False) -> 
 
 def timed_correction(system: CoupledSystem, path: np.ndarray) -> Trajectory:
     """Time a correction path (`planners.execution.repair`) and check it between waypoints by
-    the correction's own rules: straight segments from rest to rest for one of at most three
+    the correction's own rules, the contact residual at most `CORRECTION_RESIDUAL_SLACK` above
+    the waypoints' largest: straight segments from rest to rest for one of at most three
     waypoints, else a spline (straight segments where the spline fails the rules).
 
     Raises:
@@ -90,6 +96,11 @@ def timed_correction(system: CoupledSystem, path: np.ndarray) -> Trajectory:
     path = np.asarray(path, dtype=float)
     speed, accel = joint_limits(system)
     period = system.scene.timing.sample_period_s
+    errors = [system.constraint.error(x) for x in path]
+    cap = (
+        max(e.pos_m for e in errors) + CORRECTION_RESIDUAL_SLACK[0],
+        max(e.rot_rad for e in errors) + CORRECTION_RESIDUAL_SLACK[1],
+    )
     # a correction of a waypoint or two is a straight move: from rest to rest costs nothing to
     # time; a longer one (a recovery into the range) is a spline
     order = ("segments", "spline") if len(path) <= 3 else ("spline", "segments")
@@ -100,10 +111,24 @@ def timed_correction(system: CoupledSystem, path: np.ndarray) -> Trajectory:
             keep = np.concatenate([[True], np.abs(np.diff(path, axis=0)).max(axis=1) > 1e-9])
             traj = _rest_to_rest(path[keep], speed, accel, period)
         idx = check_indices(traj, 0.5 * system.scene.tolerances.max_step_rad)
-        cert = certify_correction(system, traj.positions[idx])
-        if cert.ok or "step" in cert.reason:
+        cert = certify_correction(system, traj.positions[idx], cap)
+        why = cert.reason if not (cert.ok or "step" in cert.reason) else ""
+        # the residual changes faster than the samples the rest is checked at: every sample
+        if not why and (off := _residual_past(system, traj, cap)):
+            why = off
+        if not why:
             return traj
-    raise TimingError(f"the timed correction fails between waypoints: {cert.reason}")
+    raise TimingError(f"the timed correction fails between waypoints: {why}")
+
+
+def _residual_past(system: CoupledSystem, traj: Trajectory, cap: tuple[float, float]) -> str:
+    """Where the contact residual of a trajectory's samples exceeds ``cap`` (m, rad), in
+    words, or ""."""
+    for t, x in zip(traj.times_s, traj.positions, strict=True):
+        err = system.constraint.error(x)
+        if err.pos_m > cap[0] + 1e-9 or err.rot_rad > cap[1] + 1e-9:
+            return f"contact residual {err.pos_m:.2e} m, {err.rot_rad:.2e} rad at t = {t:.2f} s"
+    return ""
 
 
 def _short_grid(path: np.ndarray) -> int:
