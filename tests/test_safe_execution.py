@@ -642,20 +642,21 @@ def test_a_goal_inside_the_margins_is_moved_into_them_within_half_the_tolerance(
 
 
 def test_executing_to_a_goal_inside_the_margins_says_where_it_planned_to(seated) -> None:
+    """The record says the goal was moved and by how much (the task is cut short after 0.2 s:
+    what is checked is said before the robot moves)."""
     from planners.execution.actions import NOTE
+    from planners.execution.context import execution_context
     from planners.execution.goal import goal_inside_margins
 
     goal = sample_goal(
         seated, np.random.default_rng(GIMBAL_GOAL_SEED), reference=seated.rest_state()
     )
-    run = execute(seated, seated.rest_state(), goal, seed=GIMBAL_GOAL_SEED, disturbance="none")
-    notes = [
-        e.detail
-        for e in run.events
-        if e.action == NOTE and "inside the execution's margins" in e.detail
-    ]
-    assert run.success and len(notes) == 1 and "mm from the given one" in notes[0]
-    moved = goal_inside_margins(seated, ExecutionContext.of(seated).planning, goal)
+    short_task = _with(seated, task_time_limit_s=0.2)
+    run = execute(short_task, seated.rest_state(), goal, seed=GIMBAL_GOAL_SEED, disturbance="none")
+    notes = [e for e in run.events if e.action == NOTE and "execution's margins" in e.detail]
+    assert len(notes) == 1 and notes[0].time_s == 0.0 and "mm from the given one" in notes[0].detail
+    planning = execution_context(short_task).planning  # the run's own, cached
+    moved = goal_inside_margins(short_task, planning, goal)
     assert run.goal_moved_m == pytest.approx(
         np.linalg.norm(
             seated.model.transform_grasp_human_to_world(moved).translation
@@ -663,6 +664,10 @@ def test_executing_to_a_goal_inside_the_margins_says_where_it_planned_to(seated)
         )
     )
     assert 0.0 < run.goal_moved_m <= 0.5 * seated.scene.execution.goal_tolerance_m
+    # the goal given is the one judged: the error is measured to it, not to the moved one
+    last = seated.model.transform_grasp_human_to_world(run.executed_states[-1]).translation
+    given = seated.model.transform_grasp_human_to_world(goal).translation
+    assert run.goal_error_m == pytest.approx(float(np.linalg.norm(last - given)))
 
 
 def test_a_timed_correction_adds_no_residual_between_its_waypoints(seated) -> None:
@@ -698,3 +703,55 @@ def test_a_timed_correction_adds_no_residual_between_its_waypoints(seated) -> No
     spline = time_parameterize(seated, corr.path, _short_grid(corr.path))
     assert worst_rot(spline.positions) > cap  # what the check is there for
     assert worst_rot(timed_correction(seated, corr.path).positions) <= cap + 1e-9
+
+
+def _pushed_into_contact(system: CoupledSystem) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
+    """A valid state with a robot link near the bed or the body, and the state its arm is
+    pushed to, along the distance's gradient, until that pair collides (the robot solved for
+    the arm at each step); also the pair's index and the push direction (arm angles)."""
+    m, proj = system.model, system.projector("analytic")
+    rng = np.random.default_rng(5)
+    for _ in range(60):
+        g = sample_goal(system, rng, reference=system.rest_state())
+        d, pair = m.min_distance(g)
+        if d > 0.03 or pair.first.startswith("human_") or pair.second.startswith("human_"):
+            continue
+        k, x, step = m.pairs.index(pair), g.copy(), np.zeros(4)
+        for _ in range(30):
+            if m.first_collision(x) is not None:
+                return g, x, k, step
+            base, grad = m.distances(x, [k])[0], np.zeros(4)
+            for j in range(4):
+                a = x[6:].copy()
+                a[j] += 1e-4
+                q, _ = proj.robot_for_arm(a, x[:6])
+                grad[j] = 0.0 if q is None else (m.distances(np.r_[q, a], [k])[0] - base) / 1e-4
+            if not grad.any():
+                break
+            step = -0.01 * grad / np.abs(grad).max()
+            q, _ = proj.robot_for_arm(x[6:] + step, x[:6])
+            if q is None:
+                break
+            x = np.r_[q, x[6:] + step]
+    raise AssertionError("no state near a contact found")  # pragma: no cover
+
+
+def test_a_correction_leaves_a_contact_the_state_was_pushed_into(supine) -> None:
+    """A spasm can push the arm, and the robot holding it, into the bed: a correction must
+    start there. Robot-only onto the measured arm it stays in contact; toward where the plan has
+    the arm it leaves it, the touching pair never deeper on the way (signed distances, coal);
+    a path that goes deeper is refused."""
+    ctx = ExecutionContext.of(supine)
+    m, proj = supine.model, supine.projector("analytic")
+    valid, pushed, k, step = _pushed_into_contact(supine)
+    assert supine.validity.is_valid(valid).valid and m.first_collision(pushed) is not None
+    alone = correct(supine, ctx.planning, pushed, 0.1)
+    assert not alone.success and "collision" in alone.reason
+    corr = correct(supine, ctx.planning, pushed, 0.1, toward=valid)
+    assert corr.success and supine.validity.is_valid(corr.end).valid
+    depth = [m.distances(w, [k])[0] for w in corr.path]
+    assert all(b >= a - 1e-9 for a, b in itertools.pairwise(depth)) and depth[-1] > 0.0
+    q, _ = proj.robot_for_arm(pushed[6:] + step, pushed[:6])
+    deeper = np.r_[q, pushed[6:] + step]
+    assert m.distances(deeper, [k])[0] < m.distances(pushed, [k])[0]
+    assert "deeper" in certify_correction(supine, np.stack([pushed, deeper])).reason

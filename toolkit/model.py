@@ -474,6 +474,14 @@ class CoupledModel:
                 return self.pairs[k]
         return None  # pragma: no cover - computeCollisions said yes
 
+    def colliding_pairs(self, x: np.ndarray) -> np.ndarray:
+        """Indices into ``pairs`` of every pair colliding at state ``x`` (as `first_collision`
+        judges), in order."""
+        q = self.q_from_x(x)
+        pin.computeCollisions(self.model, self.data, self.geom_model, self.geom_data, q, False)
+        hits = [k for k, r in enumerate(self.geom_data.collisionResults) if r.isCollision()]
+        return np.array(hits, dtype=int)
+
     def distances(self, x: np.ndarray, pair_indices: np.ndarray | None = None) -> np.ndarray:
         """Signed minimum distance of each pair (all pairs, or ``pair_indices``) [m]."""
         q = self.q_from_x(x)

@@ -515,7 +515,8 @@ class _Task:
         holds still there for the difference)."""
         wall = time.perf_counter()
         ctx, spec, slip = self.ctx, self.spec, self.slip_est
-        corr = correct(ctx.system, ctx.planning, x, 2.0 * spec.drift_joint_rad)
+        ref = self.traj.sample(self.t_traj)[0] if self.traj is not None else None
+        corr = correct(ctx.system, ctx.planning, x, 2.0 * spec.drift_joint_rad, ref)
         if not corr.success:
             self.event(NOTE, f"no correction from the measured state: {corr.reason}")
             return None

@@ -76,6 +76,10 @@ def certify_correction(
         pos_cap, rot_cap = min(pos_cap, residual_cap[0]), min(rot_cap, residual_cap[1])
     worst_p = worst_r = 0.0
     overshoot = rom_overshoot_rad(system, path[0]) + 1e-9
+    # a measured state may be in collision already (pushed there): those pairs may stay in
+    # contact along the way, never deeper than they have been; no other pair may touch
+    touching = m.colliding_pairs(path[0])
+    depth_m = m.distances(path[0], touching) if touching.size else np.empty(0)
     reason = ""
     for i, x in enumerate(path):
         err = system.constraint.error(x)
@@ -87,7 +91,9 @@ def certify_correction(
         elif (o := rom_overshoot_rad(system, x)) > overshoot:
             reason = f"waypoint {i}: the arm goes further past its range ({o:.4f} rad)"
         elif (pair := m.first_collision(x)) is not None:
-            reason = f"waypoint {i}: collision {pair}"
+            reason = _deeper_contact(m, x, i, pair, touching, depth_m)
+            if not reason:
+                depth_m = np.maximum(depth_m, m.distances(x, touching))
         if reason:
             break
         overshoot = min(overshoot, rom_overshoot_rad(system, x) + 1e-9)
@@ -99,6 +105,19 @@ def certify_correction(
     if not reason and steps.max() > tol.max_step_rad + 1e-9:
         reason = f"step {int(np.argmax(steps))}: {steps.max():.4f} rad > {tol.max_step_rad} rad"
     return Certification(not reason, len(path), worst_p, worst_r, float(steps.max()), reason)
+
+
+def _deeper_contact(
+    m, x: np.ndarray, i: int, pair, touching: np.ndarray, depth_m: np.ndarray
+) -> str:
+    """Why waypoint ``i`` (``x``, where ``pair`` collides) is refused, or "" when only pairs
+    that touched at the start touch, none deeper than ``depth_m`` [m] (signed distances)."""
+    now = m.colliding_pairs(x)
+    if not set(now.tolist()) <= set(touching.tolist()):
+        return f"waypoint {i}: collision {pair}"
+    if np.any(m.distances(x, touching) < depth_m - 1e-9):
+        return f"waypoint {i}: collision {pair} deeper than at the start"
+    return ""
 
 
 def _arm_path(
@@ -133,15 +152,45 @@ def _robot_only(x: np.ndarray, q_robot: np.ndarray, step_rad: float) -> np.ndarr
 
 
 def correct(
-    system: CoupledSystem, planning: CoupledSystem, x: np.ndarray, max_robot_move_rad: float
+    system: CoupledSystem,
+    planning: CoupledSystem,
+    x: np.ndarray,
+    max_robot_move_rad: float,
+    toward: np.ndarray | None = None,
 ) -> Correction:
     """The correction (and recovery) from the measured state ``x`` (10,) [rad].
 
     The robot is solved for the arm's measured angles (nearest its own, at most
     ``max_robot_move_rad`` away on any joint); if the arm is outside ``planning``'s range of
     motion, a chart path brings it to the nearest angles inside it (where none exists, inside
-    ``system``'s own range). ``system``'s validity certifies the path.
+    ``system``'s own range). ``system``'s validity certifies the path. Where that fails on a
+    collision the measured state was pushed into, and ``toward`` (a valid state, e.g. where the
+    plan has the arm now) is given, a chart path from ``x`` to ``toward``'s arm angles is tried
+    instead: it must leave the contact, never deeper (`certify_correction`).
     """
+    first = _correct(system, planning, x, max_robot_move_rad)
+    if first.success or toward is None or "collision" not in first.reason:
+        return first
+    if system.model.first_collision(x) is None:
+        return first  # the contact is the correction's own doing, not the measured state's
+    dense = _arm_path(
+        x,
+        np.asarray(toward, dtype=float)[6:],
+        system.projector("analytic"),
+        system.scene.tolerances.max_step_rad,
+    )
+    if dense is None:
+        return first
+    cert = certify_correction(system, dense)
+    if not cert.ok:
+        return first
+    return Correction(True, dense, dense[-1], False, cert, "")
+
+
+def _correct(
+    system: CoupledSystem, planning: CoupledSystem, x: np.ndarray, max_robot_move_rad: float
+) -> Correction:
+    """`correct`'s first way: the robot onto the measured arm, then back into the range."""
     x = np.asarray(x, dtype=float)
     step = system.scene.tolerances.max_step_rad
     proj = system.projector("analytic")
