@@ -77,9 +77,9 @@ def certify_correction(
     worst_p = worst_r = 0.0
     overshoot = rom_overshoot_rad(system, path[0]) + 1e-9
     # a measured state may be in collision already (pushed there): those pairs may stay in
-    # contact along the way, never deeper than they have been; no other pair may touch
-    touching = m.colliding_pairs(path[0])
-    depth_m = m.distances(path[0], touching) if touching.size else np.empty(0)
+    # contact along the way, never deeper than they have been; no other pair may touch (found
+    # at the first collision met: a start that touches nothing costs no second check)
+    touching = depth_m = None
     reason = ""
     for i, x in enumerate(path):
         err = system.constraint.error(x)
@@ -91,6 +91,9 @@ def certify_correction(
         elif (o := rom_overshoot_rad(system, x)) > overshoot:
             reason = f"waypoint {i}: the arm goes further past its range ({o:.4f} rad)"
         elif (pair := m.first_collision(x)) is not None:
+            if touching is None:
+                touching = m.colliding_pairs(path[0]) if i == 0 else np.empty(0, dtype=int)
+                depth_m = m.distances(path[0], touching) if touching.size else np.empty(0)
             reason = _deeper_contact(m, x, i, pair, touching, depth_m)
             if not reason:
                 depth_m = np.maximum(depth_m, m.distances(x, touching))
