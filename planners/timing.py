@@ -1,5 +1,11 @@
 """Time parameterisation of a path: toppra, time-optimal under joint speed and acceleration limits.
 
+The path is a natural cubic spline through its waypoints (a clamped one has no slope at its
+ends, and toppra then crawls over its last grid interval: tens of seconds seen), waypoints
+nearer than `MIN_CHORD_RAD` to the one before left out; toppra's grid holds every waypoint,
+where the spline's second derivative peaks, and at least `GRID_PER_WAYPOINT` points per
+waypoint.
+
 Where toppra cannot parameterise a path (a zig-zag path makes its spline badly conditioned), the
 path is timed with straight segments from rest to rest instead. The limits come from the scene's
 ``[timing]`` table: the UR5 model's joint speed limits scaled by
@@ -23,6 +29,11 @@ from toolkit import ArgumentError, CoupledSystem, TimingError
 LIMIT_MARGIN = 0.95  # toppra's limits, as a fraction of the scene's (it enforces them on its grid)
 SLOWDOWN_PASSES = 12  # uniform slow-downs tried before the limits count as not met
 GRID_POINTS = 200  # toppra's grid along the path (its cost grows linearly with it)
+GRID_PER_WAYPOINT = 4  # ... and at least this many grid points per waypoint
+# a waypoint this near the one before it (any joint, rad) is left out of the spline: a chord
+# much shorter than its neighbours bends the spline sharply there, and the acceleration between
+# toppra's grid points then slows the whole trajectory down
+MIN_CHORD_RAD = 1e-3
 
 
 @dataclass(frozen=True)
@@ -120,12 +131,14 @@ def time_parameterize(
     at_knots: bool = False,
 ) -> Trajectory:
     """Time-optimal trajectory along ``path`` (n, 10) [rad], at rest at both ends, on toppra's
-    grid of ``grid_points`` (its cost grows linearly with them).
+    grid of ``grid_points`` (at least `GRID_PER_WAYPOINT` per waypoint, and the waypoints; its
+    cost grows linearly with them).
 
     Samples every ``period_s`` [s] (default: the scene's ``sample_period_s``) and at the end;
     with ``at_knots``, at the times the trajectory passes the path's waypoints instead
-    (repeated waypoints once). Either way the limits are checked at the periodic samples (and at
-    the knots), so the same path and period give the same timing.
+    (those within `MIN_CHORD_RAD` of the one before, once). Either way the limits are checked
+    at the periodic samples (and at the knots), so the same path and period give the same
+    timing.
 
     Raises:
         ArgumentError: a path of the wrong shape or with non-finite values, or a period that is
@@ -144,19 +157,21 @@ def time_parameterize(
         raise ArgumentError("period_s", f"must be a positive number of seconds, not {period_s}")
     speed, accel = joint_limits(system)
     period = system.scene.timing.sample_period_s if period_s is None else float(period_s)
-    keep = np.concatenate([[True], np.abs(np.diff(path, axis=0)).max(axis=1) > 1e-9])
-    way = path[keep]
+    way = _distinct_waypoints(path, MIN_CHORD_RAD)
     if len(way) < 2:
         z = np.zeros((1, 10))
         return Trajectory(np.zeros(1), way[:1].copy(), z, z.copy(), 0.0)
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(way, axis=0), axis=1))])
-    spline = toppra.SplineInterpolator(s / s[-1], way, bc_type="clamped")
+    spline = toppra.SplineInterpolator(s / s[-1], way, bc_type="natural")
     logging.getLogger("toppra").setLevel(logging.ERROR)  # its warnings precede our fallback
     limits = [
         toppra.constraint.JointVelocityConstraint(np.stack([-speed, speed], 1) * LIMIT_MARGIN),
         toppra.constraint.JointAccelerationConstraint(np.stack([-accel, accel], 1) * LIMIT_MARGIN),
     ]
-    grid = np.linspace(0.0, 1.0, grid_points)
+    # the spline's second derivative is linear between its knots, so its peaks are at the
+    # waypoints: they are grid points, where toppra holds the limits
+    n_grid = max(grid_points, GRID_PER_WAYPOINT * len(way))
+    grid = np.union1d(np.linspace(0.0, 1.0, n_grid), s / s[-1])
     algo = toppra.algorithm.TOPPRA(
         limits, spline, gridpoints=grid, parametrizer="ParametrizeConstAccel"
     )
@@ -196,6 +211,21 @@ def time_parameterize(
     positions[0], positions[-1] = way[0], way[-1]
     velocities[0], velocities[-1] = 0.0, 0.0
     return Trajectory(times, positions, velocities, accelerations, duration)
+
+
+def _distinct_waypoints(path: np.ndarray, min_chord_rad: float) -> np.ndarray:
+    """``path`` without the waypoints nearer than ``min_chord_rad`` (any joint) to the one kept
+    before them; the last waypoint is always kept (in place of a kept one too near it)."""
+    keep = [0]
+    for i in range(1, len(path)):
+        if np.abs(path[i] - path[keep[-1]]).max() >= min_chord_rad:
+            keep.append(i)
+    if keep[-1] != len(path) - 1:  # the last one is too near the one kept before it
+        if len(keep) > 1:
+            keep[-1] = len(path) - 1
+        elif np.abs(path[-1] - path[0]).max() > 1e-12:
+            keep.append(len(path) - 1)
+    return path[keep]
 
 
 def _knot_times_s(traj: Any, knots_u: np.ndarray) -> np.ndarray:

@@ -53,6 +53,25 @@ def test_trajectory_respects_every_limit_at_every_sample(supine, supine_plan) ->
     assert ratio > 0.9
 
 
+def test_a_waypoint_that_barely_changes_the_path_barely_changes_its_timing(
+    supine, supine_plan
+) -> None:
+    """A near-duplicate waypoint, or a last chord a tenth as long, leaves the path as it was;
+    its timing must not slow down (a sharp bend of the spline between toppra's grid points, or
+    the spline's end, used to slow whole trajectories down by a third to a half)."""
+    r, _ = supine_plan
+    path = r.path
+    base = time_parameterize(supine, path).duration_s
+    mid = len(path) // 2
+    near_duplicate = np.insert(path, mid + 1, path[mid] + 1e-5, axis=0)
+    short_end = path.copy()
+    short_end[-1] = path[-2] + 0.1 * (path[-1] - path[-2])
+    for variant in (near_duplicate, short_end):
+        tr = time_parameterize(supine, variant)
+        assert tr.duration_s <= 1.03 * base
+        np.testing.assert_array_equal(tr.positions[-1], variant[-1])
+
+
 def test_physics_model_matches_pinocchio_kinematics(supine, supine_physics) -> None:
     """MuJoCo (shoulder as a ball joint) and Pinocchio (three hinges) put the grasp frames at
     the same poses; the simulation reads the same angles back."""

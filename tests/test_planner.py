@@ -205,7 +205,9 @@ def test_infeasible_query_fails_within_the_time_limit(supine):
         seed=0,
         time_limit_s=0.05,
         checker=RejectEverything(),
-        options=CRRTConnectOptions(checker_mode="learned"),
+        # the lattice would answer "unreachable" at once (nothing is valid): the random trees
+        # alone search until the limit
+        options=CRRTConnectOptions(checker_mode="learned", lattice_exhaustion_answers=False),
     )
     elapsed = time.perf_counter() - t0
     assert not r.success and "time limit" in r.reason and r.path.shape == (0, 10)

@@ -473,7 +473,8 @@ def test_a_slipping_cuff_is_estimated_and_the_task_succeeds(supine, short) -> No
     e = execute(system, system.rest_state(), goal, seed=1, disturbance="slip")
     assert e.success, e.reason
     assert e.regrasps >= 1 and any(ev.action == REGRASP_ESTIMATE for ev in e.events)
-    assert abs(e.slip_estimated_m - e.slip_simulated_m) <= 2e-4  # refined once it comes to rest
+    # refined once it comes to rest: at most two steps of the estimate's resolution (0.1 mm) off
+    assert abs(e.slip_estimated_m - e.slip_simulated_m) <= 2e-4 + 1e-12
     # the record's states hold the grasp on the estimated model, as Pinocchio reads them
     assert e.executed_model_residuals[:, 0].max() <= system.scene.tolerances.contact_pos_m
     # without the re-grasp estimate (its step out of reach) the cuff's gap is a violation
