@@ -407,6 +407,32 @@ def test_a_timed_path_that_cannot_stay_valid_is_an_error(supine) -> None:
         timed_path(supine, np.stack([start, goal]))
 
 
+def test_a_spline_past_a_limit_between_waypoints_is_timed_as_straight_segments(supine) -> None:
+    """Waypoints that approach the elbow's lower limit to 10 micro-rad and turn back: the
+    spline through them overshoots the limit by about 2 mrad for a few samples (the check at
+    half-step spacing alone misses it), denser paths still overshoot; the timed path is then
+    straight segments between the waypoints, inside the limits at every sample."""
+    from planners.timing import time_parameterize
+
+    m, x0 = supine.model, supine.rest_state()
+    proj = supine.projector("analytic")
+    path, q = [], x0[:6]
+    for inside in (0.2, 0.15, 0.1, 0.05, 1e-5, 0.01, 0.04):
+        arm = x0[6:].copy()
+        arm[3] = m.x_lower[9] + inside
+        q, _ = proj.robot_for_arm(arm, q)
+        path.append(np.concatenate([q, arm]))
+    path = np.array(path)
+    assert all(supine.validity.is_valid(x).valid for x in path)
+    assert time_parameterize(supine, path).positions[:, 9].min() < m.x_lower[9] - 1e-3
+    traj = timed_path(supine, path)
+    assert traj.positions[:, 9].min() >= m.x_lower[9] - 1e-9
+    assert all(supine.validity.is_valid(x).valid for x in traj.positions)
+    # straight segments: every sample on the chord between the waypoints it lies between
+    i = np.argmin(np.abs(traj.positions[:, 9] - path[4, 9]))
+    np.testing.assert_allclose(traj.positions[i], path[4], atol=1e-3)
+
+
 # ---- the monitor's actions in executions
 
 
@@ -640,6 +666,22 @@ def test_a_goal_inside_the_margins_is_moved_into_them_within_half_the_tolerance(
         )
 
     assert turn(moved[6:9]) <= turn(clipped) + 1e-9
+
+
+def test_a_goal_inside_the_collision_margin_is_moved_clear_of_it(supine) -> None:
+    """A goal 2.5 mm from a collision (the plans keep 5 mm): no shoulder orientation helps, a
+    valid state within half the tolerance does; the first plan goes there, and says so, rather
+    than planning the whole motion without margins (the task is cut short after 0.2 s)."""
+    from planners.execution.actions import NOTE
+
+    goal = sample_goal(supine, np.random.default_rng(153), reference=supine.rest_state())
+    margin = supine.scene.execution.planning_collision_margin_m
+    assert 0.0 < supine.model.distances(goal).min() < margin
+    short_task = _with(supine, task_time_limit_s=0.2)
+    run = execute(short_task, supine.rest_state(), goal, seed=153, disturbance="none")
+    notes = [e for e in run.events if e.action == NOTE and "execution's margins" in e.detail]
+    assert len(notes) == 1
+    assert 0.0 < run.goal_moved_m <= 0.5 * supine.scene.execution.goal_tolerance_m
 
 
 def test_executing_to_a_goal_inside_the_margins_says_where_it_planned_to(seated) -> None:

@@ -666,17 +666,23 @@ def execute(
             except (StateError, ProjectionError) as exc:
                 if i == 0 and len(systems) > 1 and getattr(exc, "name", "") == "goal":
                     # the goal inside the margins: a goal within half the tolerance that keeps
-                    # them, rather than a whole plan without them
-                    near = goal_inside_margins(c.system, sys_, goal)
-                    if near is not None:
+                    # them (the nearest shoulder orientation inside the range's margins, else
+                    # any valid state there, e.g. one clear of a collision margin), rather than
+                    # a whole plan without them
+                    for way in ("nearest", "any"):
+                        if way == "nearest":
+                            near = goal_inside_margins(c.system, sys_, goal)
+                        else:
+                            near = goal_within_tolerance(c.system, sys_, goal, seed + k)
+                        if near is None:
+                            continue
                         try:
                             r = query(sys_, near, project_start and first)
                         except (StateError, ProjectionError):
-                            pass
-                        else:
-                            moved = {"goal_moved_m": grasp_distance_m(c.system, near, goal)}
-                            moved["goal_moved_into_margins"] = True
-                            return dataclasses.replace(r, stats={**r.stats, **moved})
+                            continue
+                        moved = {"goal_moved_m": grasp_distance_m(c.system, near, goal)}
+                        moved["goal_moved_into_margins"] = True
+                        return dataclasses.replace(r, stats={**r.stats, **moved})
                 if i + 1 < len(systems):
                     continue  # inside the execution's margins: keep what the query allows
                 if first:

@@ -4,7 +4,9 @@ toppra's spline passes through a path's certified waypoints; between them it is 
 certification never saw. `timed_path` samples the timed trajectory wherever it has moved half a
 step bound since the last checked sample and checks those samples as waypoints are checked. A
 sample that fails gets a denser path (twice the waypoints, projected) and a new timing; if the
-densest path still fails, or the limits are still exceeded, it is a `TimingError`.
+densest path still fails, straight segments from rest to rest between the waypoints are tried
+(the given path's, then the densest); if they fail too, or the limits are still exceeded, it
+is a `TimingError`.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from planners.result import densify_path
 from planners.timing import (
     GRID_POINTS,
     Trajectory,
+    _distinct_waypoints,
     _rest_to_rest,
     joint_limits,
     time_parameterize,
@@ -45,13 +48,22 @@ def check_indices(traj: Trajectory, spacing_rad: float) -> np.ndarray:
 
 
 def _first_invalid(system: CoupledSystem, traj: Trajectory) -> tuple[float, str] | None:
+    """The first failing sample's time [s] and reason, or None: the joint limits at every
+    sample (a spline's overshoot past a waypoint at a limit lasts a few samples), the whole
+    validity test wherever a joint has moved half a step bound."""
+    m = system.model
+    out = (traj.positions < m.x_lower - 1e-9) | (traj.positions > m.x_upper + 1e-9)
+    first_out = int(np.argmax(out.any(axis=1))) if out.any() else len(traj.times_s)
     step = system.scene.tolerances.max_step_rad
     idx = check_indices(traj, 0.5 * step)
     batch = batched_validity(system).check(traj.positions[idx])
-    if batch.valid.all():
-        return None
-    i = idx[int(np.argmin(batch.valid))]
-    return float(traj.times_s[i]), str(batch.reason[int(np.argmin(batch.valid))])
+    first_bad = idx[int(np.argmin(batch.valid))] if not batch.valid.all() else len(traj.times_s)
+    if first_out < first_bad:
+        j = int(np.argmax(out[first_out]))
+        return float(traj.times_s[first_out]), "robot_limits" if j < 6 else "human_rom"
+    if first_bad < len(traj.times_s):
+        return float(traj.times_s[first_bad]), str(batch.reason[int(np.argmin(batch.valid))])
+    return None
 
 
 def timed_path(system: CoupledSystem, path: np.ndarray, short: bool = False) -> Trajectory:
@@ -63,10 +75,11 @@ def timed_path(system: CoupledSystem, path: np.ndarray, short: bool = False) -> 
 
     Raises:
         TimingError: the trajectory still leaves the valid set between waypoints after
-            `REFINEMENTS` denser paths, or its limits cannot be met.
+            `REFINEMENTS` denser paths and as straight segments, or its limits cannot be met.
     """
     proj = system.projector("analytic")
     step = system.scene.tolerances.max_step_rad
+    tried = [path]
     for k in range(REFINEMENTS + 1):
         traj = time_parameterize(system, path, _short_grid(path) if short else GRID_POINTS)
         bad = _first_invalid(system, traj)
@@ -78,6 +91,15 @@ def timed_path(system: CoupledSystem, path: np.ndarray, short: bool = False) -> 
         if dense is None:
             break
         path = dense
+        tried.append(path)
+    # the spline bends out of the valid set however dense the path: straight segments from
+    # rest to rest between the waypoints (slower: it stops at each), the given ones first
+    speed, accel = joint_limits(system)
+    period = system.scene.timing.sample_period_s
+    for way in (tried[0], tried[-1]) if len(tried) > 1 else tried:
+        traj = _rest_to_rest(_distinct_waypoints(way, 1e-12), speed, accel, period)
+        if _first_invalid(system, traj) is None:
+            return traj
     raise TimingError(
         f"the timed trajectory is invalid between waypoints at t = {bad[0]:.2f} s ({bad[1]})",
         bad[0],
