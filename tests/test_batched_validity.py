@@ -49,6 +49,41 @@ def test_agrees_with_the_one_state_test_on_random_states(scene):
     assert res.coal_pairs < 0.5 * counts["ok"] * bv.pair_count  # ... most were not
 
 
+def test_a_test_rebound_to_a_moved_grasp_agrees_with_the_one_state_test(supine):
+    """The cuff 8 mm nearer the elbow: the supine test rebound to that system (its bounds,
+    tables and witnesses shared) answers as the moved system's own one-state test does, on its
+    manifold and near it; and a system of other collision bodies is refused."""
+    import dataclasses
+
+    from toolkit import ArgumentError
+    from toolkit.batched_validity import share_batched_validity
+
+    scene = supine.scene
+    grasp = dataclasses.replace(
+        scene.grasp, distance_from_elbow_m=scene.grasp.distance_from_elbow_m - 0.008
+    )
+    moved = CoupledSystem(dataclasses.replace(scene, grasp=grasp))
+    moved.model.__dict__["collision_set"] = supine.model.collision_set
+    share_batched_validity(supine, moved)
+    rebound = batched_validity(moved)
+    assert rebound is not batched_validity(supine)
+    assert rebound.tables is batched_validity(supine).tables
+    rng = np.random.default_rng(3)
+    on = manifold_states(moved, 80, 4)
+    m = moved.model
+    X = np.concatenate(
+        [on, on[:30] + rng.normal(0.0, 3e-4, (30, 10)), rng.uniform(m.x_lower, m.x_upper, (30, 10))]
+    )
+    res = rebound.check(X)
+    ref = [moved.validity.is_valid(x) for x in X]
+    assert list(res.reason) == [r.reason for r in ref]
+    assert res.counts()["ok"] > 0 and res.counts()["contact_residual"] > 0
+    # the supine grasp's states are off the moved manifold: the residual is the moved one's
+    assert not rebound.check(manifold_states(supine, 20, 5)).valid.any()
+    with pytest.raises(ArgumentError):
+        batched_validity(supine).rebound(CoupledSystem(scene))  # its own collision set
+
+
 def _boundary(system: CoupledSystem, a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     """Bisect the segment a (free) -> b (colliding) to the collision boundary, in t."""
     lo, hi = 0.0, 1.0

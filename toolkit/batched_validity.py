@@ -36,6 +36,7 @@ bounds cannot rule out.
 
 from __future__ import annotations
 
+import copy
 import math
 import weakref
 from collections.abc import Iterator
@@ -46,7 +47,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
-from toolkit.errors import StateError
+from toolkit.errors import ArgumentError, StateError
 from toolkit.geometry.collision_set import ROUND
 from toolkit.geometry.numpy_distances import NumpyDistances, Poses
 from toolkit.geometry.numpy_kinematics import NumpyKinematics
@@ -165,6 +166,28 @@ class BatchedValidity:
         self._witness_hits = np.zeros(len(self._witness_pairs), dtype=np.int64)
         rng = np.random.default_rng(0)
         self._collides(rng.uniform(model.x_lower, model.x_upper, (WITNESS_MIN_STATES, 10)))
+
+    def rebound(self, system: CoupledSystem) -> BatchedValidity:
+        """This test for ``system``, whose collision set (the same object) and margin are this
+        one's and whose kinematic tree differs in frames only (a cuff held elsewhere on the
+        forearm): the distance bounds, the tables and the witnesses are shared, the walk and
+        the residual are ``system``'s. Building anew costs tens of milliseconds.
+
+        Raises:
+            ArgumentError: ``system`` has another collision set or margin.
+        """
+        if (
+            system.model.collision_set is not self.model.collision_set
+            or system.scene.tolerances.collision_margin_m != self.margin_m
+        ):
+            raise ArgumentError("system", "another collision set or margin: build its own test")
+        new = copy.copy(self)
+        new.system, new.model, new.tolerances = system, system.model, system.scene.tolerances
+        new.kinematics = _OneWalk(system.model.tree)
+        new.distances = copy.copy(self.distances)
+        new.distances.kinematics = new.kinematics
+        new._witness_hits = self._witness_hits.copy()
+        return new
 
     def _tables(self) -> tuple[PairTable, ...]:
         """Tables of the two-joint mesh pairs that the capsules leave to coal on at least
@@ -369,3 +392,11 @@ def batched_validity(system: CoupledSystem) -> BatchedValidity:
     if found is None:
         found = _BUILT[system] = BatchedValidity(system)
     return found
+
+
+def share_batched_validity(source: CoupledSystem, target: CoupledSystem) -> None:
+    """Give ``target`` (the same collision set and margin as ``source``, the grasp elsewhere)
+    ``source``'s test, rebound to it (`BatchedValidity.rebound`), unless it has its own;
+    ``source``'s is built if it has none (once, for all the targets it serves)."""
+    if target not in _BUILT:
+        _BUILT[target] = batched_validity(source).rebound(target)

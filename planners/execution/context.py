@@ -19,6 +19,7 @@ import weakref
 from dataclasses import dataclass, field
 
 from toolkit import CoupledSystem
+from toolkit.batched_validity import share_batched_validity
 from toolkit.physics import PhysicsModel, build_physics_model
 
 _GRASP_RESOLUTION_M = 1e-5  # grasp distances are rounded to this in the context cache [m]
@@ -120,10 +121,12 @@ def planning_system(
 
 
 def _share_collision_geometry(source: CoupledSystem, target: CoupledSystem) -> None:
-    """Give ``target`` the collision set of ``source``: the same scene but for where the cuff
-    holds the forearm, which moves a frame, not a collision body (extracting a collision set
-    costs most of a second)."""
+    """Give ``target`` the collision set and the batched validity test of ``source``: the same
+    scene but for where the cuff holds the forearm, which moves a frame, not a collision body
+    (extracting a collision set costs most of a second, a batched test tens of
+    milliseconds)."""
     target.model.__dict__["collision_set"] = source.model.collision_set
+    share_batched_validity(source, target)  # its bounds, tables and witnesses too
 
 
 _CONTEXTS: weakref.WeakKeyDictionary[CoupledSystem, ExecutionContext] = weakref.WeakKeyDictionary()
