@@ -542,7 +542,7 @@ def test_the_task_time_limit_aborts(supine, short) -> None:
     assert e.executed_time_s == pytest.approx(0.5, abs=0.05)
 
 
-def test_the_battery_runs_every_condition_and_tabulates_it(tmp_path, seated) -> None:
+def test_the_battery_runs_every_condition_and_tabulates_it(tmp_path, seated, capsys) -> None:
     """`python -m eval.experiments.execute_50 --battery FILE` at a tiny size: one row per scene and
     condition, each trial as `execute` itself would run it."""
     from eval.experiments.execute_50 import main as execute_50
@@ -569,6 +569,16 @@ def test_the_battery_runs_every_condition_and_tabulates_it(tmp_path, seated) -> 
     assert trial["task_success"] == e.success and e.repairs == 0
     assert trial["executed_states_sha256"] == digest(e.executed_states)
     assert rows["none"]["success"] == int(e.success)
+    # the scenes side by side, and the same tables printed again from results.json
+    from eval.experiments.battery_table import main as reprint
+
+    assert f"| none | {int(e.success)}/1 | 0 / 0 |" in table
+    capsys.readouterr()
+    assert reprint([str(out / "results.json")]) == 0
+    body = capsys.readouterr().out.strip()
+    assert body.startswith("Battery `tiny`") and table.strip().endswith(body)
+    (tmp_path / "bad.json").write_text("{")
+    assert reprint([str(tmp_path / "bad.json")]) == 1
     # an unknown condition is refused by name before anything runs
     assert execute_50([*argv[:6], "--conditions", "quake", "--out", str(tmp_path / "x")]) != 0
 
@@ -629,6 +639,45 @@ def test_the_battery_table_counts_violations_by_the_measured_force() -> None:
     assert row["transient_violations"] == 2
     assert row["rom_overshoot_tasks"] == 1
     assert row["success"] == 2 and row["person_resisting"] == 1
+
+
+def test_a_robot_held_at_speed_brakes_to_a_stop_without_a_force_spike(monkeypatch) -> None:
+    """Seated goal seed 41, the cuff slipping: the first hold comes at 1.16 s, the robot moving
+    at about 0.7 rad/s. Braking over `BRAKE_S` the grasp force stays that of the motion; a stop
+    at once (every speed counted as still) spikes past the transient limit."""
+    import planners.execution.executor as executor
+
+    system = _with(_condition("seated", "slip 10 mm"), task_time_limit_s=1.4)
+    goal = sample_goal(system, np.random.default_rng(41))
+
+    def run():
+        return execute(system, system.rest_state(), goal, seed=41, disturbance="slip")
+
+    braked = run()
+    assert any(ev.action == HOLD for ev in braked.events)
+    assert braked.peak_grasp_force_n < 0.5 * system.scene.physics.max_grasp_force_n
+    monkeypatch.setattr(executor, "STILL_RAD_S", math.inf)
+    at_once = run()
+    assert at_once.peak_grasp_force_n > system.scene.physics.transient_grasp_force_n
+
+
+def test_a_robot_behind_its_schedule_on_the_path_is_on_the_plan(monkeypatch) -> None:
+    """Seated goal seed 41 with five times the tracking lag (0.15 s): the robot follows the path
+    more than 0.05 rad behind the schedule at full speed, which is no drift (no repair in 2 s);
+    measured against the schedule alone, the monitor repairs it again and again."""
+    import planners.execution.executor as executor
+
+    system = _with(_condition("seated", "tracking lag/noise x5"), task_time_limit_s=2.0)
+    goal = sample_goal(system, np.random.default_rng(41))
+
+    def run():
+        return execute(system, system.rest_state(), goal, seed=41, disturbance="tracking")
+
+    assert run().repairs == 0
+    monkeypatch.setattr(executor, "BEHIND_S", 0.0)
+    lagging = run()
+    assert lagging.repairs >= 1
+    assert all("off the plan" in ev.detail for ev in lagging.events if ev.action == HOLD)
 
 
 # ---- margins at the shoulder's gimbal: a goal inside them, a correction's timing

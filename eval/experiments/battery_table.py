@@ -1,7 +1,16 @@
-"""The battery's summary: one row per (scene, condition), from the executed trials' records."""
+"""The battery's summary: one row per (scene, condition), from the executed trials' records.
+
+`battery_table` is the full table (``table.md`` of ``execute_50 --battery``); it ends with
+`battery_summary`, the scenes side by side per condition (the README's and
+``docs/execution.md``'s table). ``python -m eval.experiments.battery_table RESULTS.json`` prints
+both again from a run's ``results.json``.
+"""
 
 from __future__ import annotations
 
+import json
+import sys
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -106,4 +115,78 @@ def battery_table(rows: list[dict[str, Any]], name: str) -> str:
     if fails:
         lines += ["", "Failures by reason:"]
         lines += [f"- {s}, {c}: " + "; ".join(f) for s, c, f in fails]
+    lines += ["", "The scenes side by side:", "", battery_summary(rows)]
     return "\n".join(lines)
+
+
+def battery_summary(rows: list[dict[str, Any]]) -> str:
+    """Per condition, the scenes side by side (in the order of ``rows``): success (with "person
+    resisting" tasks), tasks over the force limits, tasks past the range-of-motion tolerance,
+    the largest overshoot, and the recovery latency against the initial plan (medians)."""
+    scenes = list(dict.fromkeys(r["scene"] for r in rows))
+    by = {(r["scene"], r["condition"]): r for r in rows}
+    names = ", ".join(scenes)
+    head = (
+        f"| condition | success {' / '.join(scenes)} | tasks over the force limit (quasi-static "
+        f"/ transient), {names} | ROM overshoot past the tolerance, tasks {names} | largest "
+        f"overshoot [rad] | latency / initial plan, medians, {names} |"
+    )
+    lines = [head, "|" + "---|" * 6]
+    for condition in dict.fromkeys(r["condition"] for r in rows):
+        cells = [by.get((s, condition)) for s in scenes]
+        present = [c for c in cells if c is not None]
+
+        def each(fmt: Any, sep: str = ", ", cells: list = cells) -> str:
+            return sep.join("-" if c is None else fmt(c) for c in cells)
+
+        def success(c: dict[str, Any]) -> str:
+            extra = f" (+{c['person_resisting']} resisting)" if c["person_resisting"] else ""
+            return f"{c['success']}/{c['trials']}{extra}"
+
+        def latency(c: dict[str, Any]) -> str:
+            if c["latency_median_s"] is None or not c["initial_planning_median_s"]:
+                return "-"
+            return (
+                f"{c['latency_median_s'] * 1e3:.0f} / {c['initial_planning_median_s'] * 1e3:.0f} ms"
+            )
+
+        def forces(c: dict[str, Any]) -> str:
+            return f"{c['quasi_static_violations']} / {c['transient_violations']}"
+
+        worst = max(c["max_rom_overshoot_rad"] for c in present)
+        lines.append(
+            f"| {condition} | {each(success, ' / ')} | {each(forces)} "
+            f"| {each(lambda c: str(c['rom_overshoot_tasks']))} | {worst:.3f} | {each(latency)} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the battery's tables again from a run's ``results.json``."""
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 1:
+        print("usage: python -m eval.experiments.battery_table RESULTS.json", file=sys.stderr)
+        return 2
+    try:
+        data = json.loads(Path(args[0]).read_text())
+        records, name = data["trials"], data["config"]["battery"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        print(f"error: {args[0]}: not a battery's results.json ({exc})", file=sys.stderr)
+        return 1
+    print(battery_table(battery_rows(records), _battery_name(name)))
+    return 0
+
+
+def _battery_name(given: str) -> str:
+    """The name a battery given as ``--battery`` (a name or a TOML path) calls itself."""
+    from toolkit.battery import load_battery
+    from toolkit.errors import ToolkitError
+
+    try:
+        return load_battery(given).name
+    except (ToolkitError, OSError):
+        return Path(given).stem
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -110,7 +110,9 @@ RETRY_HOLD_S = 0.2  # after a failed repair the robot holds this long before try
 MAX_REPAIR_ATTEMPTS = 40  # recoveries of one task, reconnections included
 STOPPED_SCALE = 0.05  # time scaling this low: the force has stopped the trajectory
 RESTORE_FRACTION = 0.9  # speed is restored below this fraction of the slow-down level
-BRAKE_S = 0.1  # a robot the person moves is stopped over this long, not at once [s]
+BRAKE_S = 0.1  # a moving robot is stopped over this long, not at once [s]
+BEHIND_S = 0.5  # the robot may run this far behind the trajectory's schedule [s]
+STILL_RAD_S = 0.01  # a robot slower than this (every joint) stops at once [rad/s]
 FLOAT_CHECK_S = 0.004  # while floating, the margins are looked at this often, not per tick [s]
 
 
@@ -222,6 +224,8 @@ class _Task:
             q, qd = self.traj.sample(self.t_traj)
             self.t_traj += self.scale * self.dt
             sim.step(q[:6] + self.slip_dq, qd[:6] * self.scale, calm)
+        elif self.mode == "hold" and self.brake is not None:  # stopping before it holds
+            sim.step(*self._braking(), calm)
         elif self.mode == "hold":
             sim.step(self.q_hold, np.zeros(6), calm)
         elif self.float_blocked:  # yielding at a margin: it brakes to a stop and holds there
@@ -328,7 +332,7 @@ class _Task:
         why = self._guard(x, ref)
         if why:
             return why
-        dev = float(np.abs(x[:6] - ref[:6]).max())
+        dev = self._off_path_rad(x)
         if dev > spec.drift_joint_rad:
             return f"robot {dev:.3f} rad off the plan"
         if self.t_traj >= self.traj.duration_s:
@@ -338,6 +342,17 @@ class _Task:
                     return "at goal"
                 return "trajectory ended away from the goal"
         return ""
+
+    def _off_path_rad(self, x: np.ndarray) -> float:
+        """How far the robot is from the trajectory's path where it has been over the last
+        `BEHIND_S` (the largest joint's distance to the nearest sample there) [rad]: a robot
+        that tracks the path behind its schedule (a controller's lag) is on the plan."""
+        traj = self.traj
+        lo = np.searchsorted(traj.times_s, self.t_traj - BEHIND_S)
+        hi = max(np.searchsorted(traj.times_s, self.t_traj, side="right"), lo + 1)
+        window = traj.positions[lo:hi, :6]
+        here = self.traj.sample(self.t_traj)[0][:6]
+        return float(np.abs(np.vstack([window, here]) - x[:6]).max(axis=1).min())
 
     def _shoulder_pushed_out(self, ref: np.ndarray) -> bool:
         """Whether the shoulder is more than half the tolerance past its range and further out
@@ -422,6 +437,9 @@ class _Task:
             self.mode = "hold"
             self.holds += 1
             self.event(HOLD, why)
+            self._stop()
+            if self.mode == "yield":
+                return  # the force rose while stopping: yield first, recover when it falls
             self.q_hold = sim.robot_position()
             self.held_ref = self.read_state(self.held_ref if self.traj is None else None)
             wall = time.perf_counter()
@@ -439,6 +457,17 @@ class _Task:
             self._hold(RETRY_HOLD_S)
             if self.mode == "yield":
                 return
+
+    def _stop(self) -> None:
+        """A robot still moving brakes to a stop over `BRAKE_S` (at constant deceleration: a
+        stop at once turns its speed into a force spike at the grasp, 360 N from 0.7 rad/s);
+        the repair starts from where it stopped."""
+        v0 = np.clip(self.sim.robot_velocity(), -self.robot_speed, self.robot_speed)
+        if np.abs(v0).max() < STILL_RAD_S:
+            return
+        self.brake = (self.sim.time_s, self.sim.robot_position(), v0)
+        self._hold(BRAKE_S)
+        self.brake = None
 
     def _hold(self, seconds: float) -> None:
         ticks = max(1, math.ceil(seconds / (self.steps_per_tick * self.dt)))
