@@ -164,10 +164,7 @@ def time_parameterize(
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(way, axis=0), axis=1))])
     spline = toppra.SplineInterpolator(s / s[-1], way, bc_type="natural")
     logging.getLogger("toppra").setLevel(logging.ERROR)  # its warnings precede our fallback
-    limits = [
-        toppra.constraint.JointVelocityConstraint(np.stack([-speed, speed], 1) * LIMIT_MARGIN),
-        toppra.constraint.JointAccelerationConstraint(np.stack([-accel, accel], 1) * LIMIT_MARGIN),
-    ]
+    limits = _constraints(speed, accel)
     # the spline's second derivative is linear between its knots, so its peaks are at the
     # waypoints: they are grid points, where toppra holds the limits
     n_grid = max(grid_points, GRID_PER_WAYPOINT * len(way))
@@ -211,6 +208,26 @@ def time_parameterize(
     positions[0], positions[-1] = way[0], way[-1]
     velocities[0], velocities[-1] = 0.0, 0.0
     return Trajectory(times, positions, velocities, accelerations, duration)
+
+
+_CONSTRAINTS: dict[bytes, list[Any]] = {}
+
+
+def _constraints(speed: np.ndarray, accel: np.ndarray) -> list[Any]:
+    """toppra's speed and acceleration constraints at `LIMIT_MARGIN` of ``speed`` and
+    ``accel`` (10,), built once per limits (building them formats their arrays for toppra's
+    log: a few milliseconds, each time a repair is timed)."""
+    import toppra.constraint
+
+    key = speed.tobytes() + accel.tobytes()
+    if key not in _CONSTRAINTS:
+        _CONSTRAINTS[key] = [
+            toppra.constraint.JointVelocityConstraint(np.stack([-speed, speed], 1) * LIMIT_MARGIN),
+            toppra.constraint.JointAccelerationConstraint(
+                np.stack([-accel, accel], 1) * LIMIT_MARGIN
+            ),
+        ]
+    return _CONSTRAINTS[key]
 
 
 def _distinct_waypoints(path: np.ndarray, min_chord_rad: float) -> np.ndarray:

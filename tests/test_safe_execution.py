@@ -661,6 +661,29 @@ def test_a_robot_held_at_speed_brakes_to_a_stop_without_a_force_spike(monkeypatc
     assert at_once.peak_grasp_force_n > system.scene.physics.transient_grasp_force_n
 
 
+def test_a_slip_repair_waits_for_the_reconnection_not_for_the_whole_plan(monkeypatch) -> None:
+    """The cuff slipping (supine goal seed 3): a repair re-solves the plan's waypoints for the
+    moved grasp, but the robot waits only for those a reconnection can reach; the rest (made
+    0.2 s slower here) is done while it moves, and the repair still succeeds."""
+    import time as time_module
+
+    from planners.execution.executor import _Task
+
+    resolved = _Task._resolved
+
+    def slow_later(self, waypoints, before, joins=True):
+        if joins:  # the waypoints past the reconnection's reach
+            time_module.sleep(0.2)
+        return resolved(self, waypoints, before, joins)
+
+    monkeypatch.setattr(_Task, "_resolved", slow_later)
+    system = _with(_condition("supine", "slip 10 mm"), task_time_limit_s=1.6)
+    goal = sample_goal(system, np.random.default_rng(3), reference=system.rest_state())
+    e = execute(system, system.rest_state(), goal, seed=3, disturbance="slip")
+    assert e.repairs >= 1 and any(ev.action == REPAIR for ev in e.events)
+    assert max(e.replan_latencies_s) < 0.2
+
+
 def test_a_robot_behind_its_schedule_on_the_path_is_on_the_plan(monkeypatch) -> None:
     """Seated goal seed 41 with five times the tracking lag (0.15 s): the robot follows the path
     more than 0.05 rad behind the schedule at full speed, which is no drift (no repair in 2 s);

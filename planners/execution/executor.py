@@ -80,7 +80,7 @@ from planners.execution.goal import (
     grasp_distance_m,
 )
 from planners.execution.record import Record
-from planners.execution.repair import correct, reconnect
+from planners.execution.repair import RECONNECT_OFFSETS, RECONNECT_WINDOW, correct, reconnect
 from planners.execution.result import ExecutionResult
 from planners.execution.slip import estimate_slip
 from planners.execution.timed_path import concatenate, still, timed_correction, timed_path
@@ -99,6 +99,7 @@ from toolkit import (
 )
 
 SETTLE_S = 0.3  # after a trajectory ends, before the goal is judged [s]
+REACH_SLACK = 4  # waypoints re-solved past the farthest a reconnection from the arm's nearest tries
 SCALE_RATE_PER_S = 5.0  # how fast the time scaling may change [1/s]
 CLEARANCE_PUSH_M = 5e-4  # the clearance this much below the plan's is a push toward collision
 ROM_PUSH_RAD = 0.005  # an arm joint this much further out than the plan is being pushed [rad]
@@ -549,10 +550,17 @@ class _Task:
         if not corr.success:
             self.event(NOTE, f"no correction from the measured state: {corr.reason}")
             return None
-        remaining = self._remaining()
-        action, joined = REPAIR, None
+        remaining, later = self._remaining(corr.end)
+        action, joined, deferred_s = REPAIR, None, 0.0
         if why != "trajectory ended away from the goal" and len(remaining):
             joined = reconnect(ctx.system, corr.end, remaining)
+        if joined is not None and len(later):
+            # the plan's waypoints past the reconnection's reach, re-solved for the moved grasp:
+            # work the robot does while it moves on the first part (not waited for)
+            t_later = time.perf_counter()
+            tail = self._resolved(later, remaining[-1])
+            deferred_s = time.perf_counter() - t_later
+            joined = None if tail is None else (joined[0], np.vstack([joined[1], tail]))
         detail = f"{why}: reconnected to the plan"
         if joined is None:
             if len(self.plans) - 1 >= spec.max_replans:
@@ -574,7 +582,7 @@ class _Task:
             first = timed_correction(ctx.system, corr.path)
             if len(segment) > 1:
                 first = concatenate(first, timed_path(ctx.system, segment, short=True))
-            ready = time.perf_counter() - wall
+            ready = time.perf_counter() - wall - deferred_s
             tail = timed_path(ctx.system, rest)
         except TimingError as exc:
             self.event(NOTE, f"{why}: {exc}")
@@ -585,32 +593,50 @@ class _Task:
         path = np.vstack([corr.path, segment[1:], rest[1:]])
         return action, concatenate(first, tail), path, detail, slip, ready
 
-    def _remaining(self) -> np.ndarray:
+    def _remaining(self, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The current path's waypoints from where the trajectory is, on the current grasp
-        model (re-solved for the robot if the grasp moved), or empty."""
+        model: all of them, or where the grasp moved, the first ones a reconnection from
+        ``start`` may reach (its arm's nearest waypoint and `RECONNECT_OFFSETS` past it)
+        re-solved for the robot and certified, and the others as they are (`_resolved` takes
+        them on); empty where there are none."""
+        none = np.empty((0, 10))
         if self.traj is None or not len(self.path):
-            return np.empty((0, 10))
+            return none, none
         q = self.traj.sample(self.t_traj)[0]
         k = int(np.argmin(np.abs(self.path - q).max(axis=1)))
         rest = self.path[k:]
         system = self.ctx.system
         if np.abs(rest[0] - q).max() > 0.5 or not len(rest):
-            return np.empty((0, 10))
+            return none, none
         if system.constraint.error(rest[-1]).pos_m <= system.scene.tolerances.contact_pos_m:
-            return rest
-        proj = system.projector("analytic")
-        out = [rest[0]]
-        for w in rest:
+            return rest, none
+        # the re-solve moves the robot's joints only: the arm's nearest waypoint is the one
+        # the reconnection will find nearest, give or take a few
+        arm_gap = np.abs(rest[:RECONNECT_WINDOW, 6:] - start[6:]).max(axis=1)
+        reach = int(np.argmin(arm_gap)) + max(RECONNECT_OFFSETS) + 1 + REACH_SLACK
+        head = self._resolved(rest[:reach], rest[0], joins=False)
+        if head is None:
+            return none, none
+        return head, rest[reach:]
+
+    def _resolved(
+        self, waypoints: np.ndarray, before: np.ndarray, joins: bool = True
+    ) -> np.ndarray | None:
+        """``waypoints`` with the robot re-solved for the current grasp, each from the one
+        before (the first from ``before``), certified with the execution's margins (as plans
+        are: on the scene's own test alone the new postures may run the robot at the clearance
+        guard), from ``before`` on where it ``joins`` them (a waypoint on the current grasp),
+        or None."""
+        proj = self.ctx.system.projector("analytic")
+        out = [before]
+        for w in waypoints:
             q_R, _ = proj.robot_for_arm(w[6:], out[-1][:6])
             if q_R is None:
-                return np.empty((0, 10))
+                return None
             out.append(np.concatenate([q_R, w[6:]]))
-        moved = np.array(out[1:])
-        # the re-solved robot postures are new: they keep the execution's margins, as plans do
-        # (on the scene's own test alone they may run the robot at the clearance guard)
-        if not certify_path(self.ctx.planning, moved).ok:
-            return np.empty((0, 10))
-        return moved
+        if not certify_path(self.ctx.planning, np.array(out if joins else out[1:])).ok:
+            return None
+        return np.array(out[1:])
 
 
 def execute(
