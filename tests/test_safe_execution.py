@@ -684,6 +684,29 @@ def test_a_slip_repair_waits_for_the_reconnection_not_for_the_whole_plan(monkeyp
     assert max(e.replan_latencies_s) < 0.2
 
 
+def test_a_held_robot_keeps_bearing_the_load_of_a_person_pushing(monkeypatch) -> None:
+    """Seated goal seed 0 resisting with 20 N m near the shoulder's gimbal: the monitor holds
+    as the shoulder is pushed past its range. Holding (and braking, and tracking again) from
+    the robot's position plus its target's lead keeps the load; a target at the bare position
+    lets go of it and the person pushes the shoulder further out (measured: 7.7 against
+    5.8 mrad)."""
+    import planners.execution.executor as executor
+
+    system = _with(_condition("seated", "resistance 20 N m"), task_time_limit_s=5.2)
+    goal = sample_goal(system, np.random.default_rng(0), reference=system.rest_state())
+
+    def run():
+        return execute(system, system.rest_state(), goal, seed=0, disturbance="resist")
+
+    kept = run()
+    assert kept.holds >= 1
+    monkeypatch.setattr(executor, "HOLD_LEAD_RAD", 0.0)
+    let_go = run()
+    assert let_go.holds >= 1
+    assert kept.max_rom_overshoot_rad < 0.8 * let_go.max_rom_overshoot_rad
+    assert kept.peak_grasp_force_n < system.scene.physics.max_grasp_force_n
+
+
 def test_a_robot_behind_its_schedule_on_the_path_is_on_the_plan(monkeypatch) -> None:
     """Seated goal seed 41 with five times the tracking lag (0.15 s): the robot follows the path
     more than 0.05 rad behind the schedule at full speed, which is no drift (no repair in 2 s);

@@ -113,6 +113,8 @@ STOPPED_SCALE = 0.05  # time scaling this low: the force has stopped the traject
 RESTORE_FRACTION = 0.9  # speed is restored below this fraction of the slow-down level
 BRAKE_S = 0.1  # a moving robot is stopped over this long, not at once [s]
 BEHIND_S = 0.5  # the robot may run this far behind the trajectory's schedule [s]
+HOLD_LEAD_RAD = 0.01  # a hold keeps at most this much of its target's lead on the robot [rad]
+LEAD_RELEASE_S = 0.5  # ... and a trajectory after it lets go of that lead over this long [s]
 STILL_RAD_S = 0.01  # a robot slower than this (every joint) stops at once [rad/s]
 FLOAT_CHECK_S = 0.004  # while floating, the margins are looked at this often, not per tick [s]
 
@@ -169,6 +171,9 @@ class _Task:
         self.scale = 1.0
         self.slowed = False
         self.q_hold = np.zeros(6)
+        self.q_target = np.zeros(6)  # the robot's last position target [rad]
+        self.lead: np.ndarray | None = None  # a hold's lead, let go of while tracking [rad]
+        self.lead_since = 0.0
         self.yield_start = 0.0
         self.float_blocked = False  # yielding at a range-of-motion or clearance margin
         self.brake: tuple[float, np.ndarray, np.ndarray] | None = None  # (t0 [s], q0, qd0)
@@ -224,15 +229,24 @@ class _Task:
                 self.event(SPEED_RESTORED, f"grasp force {force:.0f} N")
             q, qd = self.traj.sample(self.t_traj)
             self.t_traj += self.scale * self.dt
-            sim.step(q[:6] + self.slip_dq, qd[:6] * self.scale, calm)
+            self.q_target = q[:6] + self.slip_dq
+            if self.lead is not None:  # a hold's load, let go of gradually
+                left = 1.0 - (sim.time_s - self.lead_since) / LEAD_RELEASE_S
+                self.q_target = self.q_target + max(left, 0.0) * self.lead
+                self.lead = None if left <= 0.0 else self.lead
+            sim.step(self.q_target, qd[:6] * self.scale, calm)
         elif self.mode == "hold" and self.brake is not None:  # stopping before it holds
-            sim.step(*self._braking(), calm)
+            self.q_target, qd_target = self._braking()
+            sim.step(self.q_target, qd_target, calm)
         elif self.mode == "hold":
+            self.q_target = self.q_hold
             sim.step(self.q_hold, np.zeros(6), calm)
         elif self.float_blocked:  # yielding at a margin: it brakes to a stop and holds there
-            sim.step(*self._braking(), calm)
+            self.q_target, qd_target = self._braking()
+            sim.step(self.q_target, qd_target, calm)
         else:  # yield: the robot floats and the person moves it (`Simulation.step_floating`)
             sim.step_floating(self.robot_speed)
+            self.q_target = sim.robot_position()
             # a person who held against the robot flings the arm once it floats: faster than
             # the monitor's ticks, so the margins are looked at every few milliseconds
             self.float_steps += 1
@@ -269,9 +283,10 @@ class _Task:
         t0, q0, v0 = self.brake
         tau = min(self.sim.time_s - t0, BRAKE_S)
         if tau >= BRAKE_S and v0.any():
-            # stopped: it holds where it came to rest, not where the ramp would have ended (an
-            # arm stopped by something else must not be pushed on into it)
-            self.brake = (t0, self.sim.robot_position(), np.zeros(6))
+            # stopped: it holds where it came to rest with the load it bears there
+            # (`_loaded_rest`), not where the ramp would have ended (an arm stopped by something
+            # else must not be pushed on into it)
+            self.brake = (t0, self._loaded_rest(), np.zeros(6))
             return self.brake[1], self.brake[2]
         return q0 + v0 * (tau - tau * tau / (2.0 * BRAKE_S)), v0 * (1.0 - tau / BRAKE_S)
 
@@ -280,6 +295,7 @@ class _Task:
         """Execute from ``first``; returns the failure reason or ``""``."""
         traj = timed_path(self.ctx.system, first.path)
         self.sim.reset(traj.positions[0])
+        self.q_target = self.sim.robot_position()
         self.rec.tick(0.0, self.sim.state(), self.sim.grasp_residual(), self.ctx.system)
         self._follow(traj, first.path)
         while True:
@@ -294,6 +310,11 @@ class _Task:
     def _follow(self, traj: Trajectory, path: np.ndarray, slip_m: float = 0.0) -> None:
         self.traj, self.path, self.t_traj, self.ended_at = traj, path, 0.0, None
         self.plan_slip, self.slip_dq = slip_m, np.zeros(6)
+        # the trajectory starts at the robot's measured position: the load the robot bore (its
+        # target's lead) is let go of over `LEAD_RELEASE_S`, not at once
+        q = self.sim.robot_position()
+        self.lead = np.clip(self.q_target - q, -HOLD_LEAD_RAD, HOLD_LEAD_RAD)
+        self.lead_since = self.sim.time_s
         self.mode, self.scale, self.slowed = "track", 1.0, False
 
     def tick(self) -> str:
@@ -373,7 +394,7 @@ class _Task:
         sim = self.sim
         self.float_blocked = True
         v0 = np.clip(sim.robot_velocity(), -self.robot_speed, self.robot_speed)
-        self.brake = (sim.time_s, sim.robot_position(), v0)
+        self.brake = (sim.time_s, self._loaded_rest(), v0)
 
     def _ahead_s(self, steps: int) -> float:
         """How far ahead a margin is looked for when it is looked at every ``steps`` physics
@@ -441,7 +462,7 @@ class _Task:
             self._stop()
             if self.mode == "yield":
                 return  # the force rose while stopping: yield first, recover when it falls
-            self.q_hold = sim.robot_position()
+            self.q_hold = self._loaded_rest()
             self.held_ref = self.read_state(self.held_ref if self.traj is None else None)
             wall = time.perf_counter()
             outcome = self._repair(self.held_ref, why)
@@ -459,6 +480,14 @@ class _Task:
             if self.mode == "yield":
                 return
 
+    def _loaded_rest(self) -> np.ndarray:
+        """The position target that holds the robot where it is with the load it bears: its
+        position plus its last target's lead on it, at most `HOLD_LEAD_RAD` per joint. A target
+        at the bare position lets go of that lead, and a person pushing moves the robot on by
+        it (about 7 mrad at 120 N: near the gimbal, most of a shoulder's overshoot)."""
+        q = self.sim.robot_position()
+        return q + np.clip(self.q_target - q, -HOLD_LEAD_RAD, HOLD_LEAD_RAD)
+
     def _stop(self) -> None:
         """A robot still moving brakes to a stop over `BRAKE_S` (at constant deceleration: a
         stop at once turns its speed into a force spike at the grasp, 360 N from 0.7 rad/s);
@@ -466,7 +495,7 @@ class _Task:
         v0 = np.clip(self.sim.robot_velocity(), -self.robot_speed, self.robot_speed)
         if np.abs(v0).max() < STILL_RAD_S:
             return
-        self.brake = (self.sim.time_s, self.sim.robot_position(), v0)
+        self.brake = (self.sim.time_s, self._loaded_rest(), v0)
         self._hold(BRAKE_S)
         self.brake = None
 
