@@ -497,7 +497,8 @@ class _Task:
             return
         self.brake = (self.sim.time_s, self._loaded_rest(), v0)
         self._hold(BRAKE_S)
-        self.brake = None
+        if self.mode == "hold":  # (yielding meanwhile, a brake may be the float's own)
+            self.brake = None
 
     def _hold(self, seconds: float) -> None:
         ticks = max(1, math.ceil(seconds / (self.steps_per_tick * self.dt)))
