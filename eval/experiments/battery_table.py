@@ -83,6 +83,13 @@ def _f(v: float | None, digits: int) -> str:
     return "-" if v is None else f"{v:.{digits}f}"
 
 
+def _latency(r: dict[str, Any]) -> str:
+    """A row's recovery latency against its initial plan (medians), or "-"."""
+    if r["latency_median_s"] is None or not r["initial_planning_median_s"]:
+        return "-"
+    return f"{r['latency_median_s'] * 1e3:.0f} / {r['initial_planning_median_s'] * 1e3:.0f} ms"
+
+
 def battery_table(rows: list[dict[str, Any]], name: str) -> str:
     """A Markdown table of `battery_rows`."""
     head = (
@@ -97,11 +104,7 @@ def battery_table(rows: list[dict[str, Any]], name: str) -> str:
             f"{r[k]:.1f}"
             for k in ("slowdowns", "holds", "yields", "repairs", "replans", "regrasps")
         )
-        lat = (
-            f"{r['latency_median_s'] * 1e3:.0f} / {r['initial_planning_median_s'] * 1e3:.0f} ms"
-            if r["latency_median_s"] is not None and r["initial_planning_median_s"]
-            else "-"
-        )
+        lat = _latency(r)
         slip = "-" if r["max_slip_error_m"] is None else f"{r['max_slip_error_m'] * 1e3:.2f}"
         lines.append(
             f"| {r['scene']} | {r['condition']} | {r['success']}/{r['trials']} "
@@ -143,20 +146,13 @@ def battery_summary(rows: list[dict[str, Any]]) -> str:
             extra = f" (+{c['person_resisting']} resisting)" if c["person_resisting"] else ""
             return f"{c['success']}/{c['trials']}{extra}"
 
-        def latency(c: dict[str, Any]) -> str:
-            if c["latency_median_s"] is None or not c["initial_planning_median_s"]:
-                return "-"
-            return (
-                f"{c['latency_median_s'] * 1e3:.0f} / {c['initial_planning_median_s'] * 1e3:.0f} ms"
-            )
-
         def forces(c: dict[str, Any]) -> str:
             return f"{c['quasi_static_violations']} / {c['transient_violations']}"
 
         worst = max(c["max_rom_overshoot_rad"] for c in present)
         lines.append(
             f"| {condition} | {each(success, ' / ')} | {each(forces)} "
-            f"| {each(lambda c: str(c['rom_overshoot_tasks']))} | {worst:.3f} | {each(latency)} |"
+            f"| {each(lambda c: str(c['rom_overshoot_tasks']))} | {worst:.3f} | {each(_latency)} |"
         )
     return "\n".join(lines)
 

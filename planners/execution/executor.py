@@ -354,7 +354,7 @@ class _Task:
         why = self._guard(x, ref)
         if why:
             return why
-        dev = self._off_path_rad(x)
+        dev = self._off_path_rad(x, ref)
         if dev > spec.drift_joint_rad:
             return f"robot {dev:.3f} rad off the plan"
         if self.t_traj >= self.traj.duration_s:
@@ -365,16 +365,16 @@ class _Task:
                 return "trajectory ended away from the goal"
         return ""
 
-    def _off_path_rad(self, x: np.ndarray) -> float:
+    def _off_path_rad(self, x: np.ndarray, ref: np.ndarray) -> float:
         """How far the robot is from the trajectory's path where it has been over the last
-        `BEHIND_S` (the largest joint's distance to the nearest sample there) [rad]: a robot
-        that tracks the path behind its schedule (a controller's lag) is on the plan."""
+        `BEHIND_S` (the largest joint's distance to the nearest sample there, or to ``ref``,
+        where the schedule is now) [rad]: a robot that tracks the path behind its schedule (a
+        controller's lag) is on the plan."""
         traj = self.traj
         lo = np.searchsorted(traj.times_s, self.t_traj - BEHIND_S)
         hi = max(np.searchsorted(traj.times_s, self.t_traj, side="right"), lo + 1)
-        window = traj.positions[lo:hi, :6]
-        here = self.traj.sample(self.t_traj)[0][:6]
-        return float(np.abs(np.vstack([window, here]) - x[:6]).max(axis=1).min())
+        window = np.vstack([traj.positions[lo:hi, :6], ref[:6]])
+        return float(np.abs(window - x[:6]).max(axis=1).min())
 
     def _shoulder_pushed_out(self, ref: np.ndarray) -> bool:
         """Whether the shoulder is more than half the tolerance past its range and further out
