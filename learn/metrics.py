@@ -7,7 +7,6 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
-from sklearn import metrics as sk
 
 from learn.dataset import Dataset
 from learn.model import RESIDUAL_TARGETS, CheckerNet
@@ -18,12 +17,16 @@ def auroc(scores: np.ndarray, labels: np.ndarray) -> float:
     labels = np.asarray(labels, dtype=bool)
     if labels.all() or not labels.any():
         return float("nan")
-    return float(sk.roc_auc_score(labels, scores))
+    from sklearn.metrics import roc_auc_score  # a second of import: only where it is used
+
+    return float(roc_auc_score(labels, scores))
 
 
 def roc_curve(scores: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """False- and true-positive rates at every distinct score, from (0, 0) to (1, 1)."""
-    fpr, tpr, _ = sk.roc_curve(np.asarray(labels, dtype=bool), scores, drop_intermediate=False)
+    from sklearn.metrics import roc_curve as sk_roc_curve
+
+    fpr, tpr, _ = sk_roc_curve(np.asarray(labels, dtype=bool), scores, drop_intermediate=False)
     return fpr, tpr
 
 
