@@ -449,6 +449,61 @@ def test_a_push_is_held_repaired_and_the_hold_lasts_as_long_as_the_repair(supine
     assert after[0].time_s - holds[0].time_s >= e.replan_latencies_s[0] - tick
 
 
+def test_a_turn_of_the_guards_size_finds_the_range_the_angles_room_does_not_show(supine) -> None:
+    """Near the gimbal (abduction 1.55 rad) every angle has 0.97 rad or more of room, yet a
+    20 mrad turn of the upper arm leaves the range: where the supine 111 kg person's yield
+    began (seed 12, resisting 20 N m). Each probed orientation's excess is checked against
+    SciPy's bounded minimiser from many starts."""
+    from scipy.optimize import minimize
+
+    from toolkit.physics.shoulder import PROBE_DIRECTIONS, ShoulderAngles
+
+    m = supine.model
+    lo, hi = m.x_lower[6:9], m.x_upper[6:9]
+    sh = ShoulderAngles(m.tree)
+    x = np.array([0.4542, 1.55, -0.2463])
+    assert np.minimum(x - lo, hi - x).min() > 0.97 and sh.nearest_inside(x, lo, hi)[1] < 1e-6
+    rng = np.random.default_rng(0)
+    starts = [x] + [lo + (hi - lo) * rng.random(3) for _ in range(30)]
+
+    def excess(R: np.ndarray) -> float:
+        def cost(a):
+            return float(np.linalg.norm(pin.log3(sh.rotation(a).T @ R)) ** 2)
+
+        bounds = list(zip(lo, hi, strict=True))
+        return math.sqrt(
+            min(minimize(cost, a, bounds=bounds, method="L-BFGS-B").fun for a in starts)
+        )
+
+    R = sh.rotation(x)
+    second = max(excess(R @ pin.exp3(0.02 * u)) for u in PROBE_DIRECTIONS)
+    ours = sh.range_error_within(x, lo, hi, 0.02)
+    assert ours == pytest.approx(second, abs=2e-5) and ours > 1e-3
+    assert sh.range_error_within(x, lo, hi, 0.005) < 1e-4  # 5 mrad turns stay inside
+
+
+def test_a_yield_that_begins_near_the_range_holds_instead_of_floating(monkeypatch) -> None:
+    """Supine 111 kg, resisting 20 N m, goal seed 12: the robot yields at 9.33 s with the
+    shoulder 20 mrad of turn from its range (near the gimbal). Floating, the person's stored
+    push flings the arm at 0.9 rad/s within 25 ms and 6.4 mrad past its range before the
+    float can be stopped; held from the start of the yield, it stays inside."""
+    import planners.execution.executor as executor
+
+    system = _with(_condition("supine", "111 kg person, resistance 20 N m"), task_time_limit_s=9.45)
+    goal = sample_goal(system, np.random.default_rng(12))
+    tol = system.scene.execution.rom_tolerance_rad
+
+    def run():
+        return execute(system, system.rest_state(), goal, seed=12, disturbance="resist")
+
+    held = run()
+    assert held.yields == 1 and held.max_rom_overshoot_rad < 0.1 * tol, held.reason
+    assert held.quasi_static_force_n <= system.scene.physics.max_grasp_force_n
+    monkeypatch.setattr(executor._Task, "_near_range", lambda self, x: False)
+    floated = run()
+    assert floated.yields == 1 and floated.max_rom_overshoot_rad > tol
+
+
 def test_a_resisting_person_is_yielded_to_and_the_force_limit_holds(supine) -> None:
     """A person who holds every joint with up to 40 N m, once a second: without slowing down
     and yielding the robot would push through with more than the quasi-static limit."""

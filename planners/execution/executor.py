@@ -116,6 +116,9 @@ BEHIND_S = 0.5  # the robot may run this far behind the trajectory's schedule [s
 HOLD_LEAD_RAD = 0.01  # a hold keeps at most this much of its target's lead on the robot [rad]
 LEAD_RELEASE_S = 0.5  # ... and a trajectory after it lets go of that lead over this long [s]
 STILL_RAD_S = 0.01  # a robot slower than this (every joint) stops at once [rad/s]
+# a probe of `_near_range` this far past the range is outside it: more than the angle readings'
+# own error (`toolkit.physics.shoulder.EXACT_RAD`, 2e-5 rad) [rad]
+OUTSIDE_RAD = 1e-4
 FLOAT_CHECK_S = 0.004  # while floating, the margins are looked at this often, not per tick [s]
 
 
@@ -215,6 +218,8 @@ class _Task:
             self.brake = None
             self.low_since = self.high_since = None
             self.event(YIELD, f"grasp force {force:.0f} N > {spec.force_yield_fraction:.0%} limit")
+            if self._near_range(self.read_state(None)):
+                self._block_float()
         if self.mode == "track":
             lo, hi = spec.force_slow_fraction * L, spec.force_yield_fraction * L
             target = 1.0 if force <= lo else max(0.0, (hi - force) / (hi - lo))
@@ -395,6 +400,20 @@ class _Task:
         self.float_blocked = True
         v0 = np.clip(sim.robot_velocity(), -self.robot_speed, self.robot_speed)
         self.brake = (sim.time_s, self._loaded_rest(), v0)
+
+    def _near_range(self, x: np.ndarray) -> bool:
+        """Whether floating from ``x`` could fling the arm out of its range: an arm joint within
+        ``rom_guard_rad`` of its range, or the shoulder's orientation within it (turned that
+        far, it can be past its range). A person who held against the robot flings the arm the
+        moment it floats (supine 111 kg, resisting 20 N m: 0.9 rad/s within 25 ms, too fast
+        to stop in the range from 20 mrad inside it), so a yield that starts there holds."""
+        spec, m = self.spec, self.ctx.system.model
+        room = np.minimum(x[6:] - m.x_lower[6:], m.x_upper[6:] - x[6:])
+        if room[3] < spec.rom_guard_rad:  # the elbow: its angle is its orientation
+            return True
+        shoulder = self.sim.physics.shoulder
+        r = shoulder.range_error_within(x[6:9], m.x_lower[6:9], m.x_upper[6:9], spec.rom_guard_rad)
+        return r > OUTSIDE_RAD
 
     def _ahead_s(self, steps: int) -> float:
         """How far ahead a margin is looked for when it is looked at every ``steps`` physics

@@ -26,6 +26,12 @@ IN_RANGE_RAD = 2e-3  # angles in range that reproduce the orientation this well 
 EXACT_RAD = 2e-5  # the continuation stops once the orientation is reproduced this well [rad]
 _REFINE_ITERATIONS = 4
 _FALLBACK_STARTS = 8  # bounded solves tried again from the unbounded reading's equivalents
+# the directions `ShoulderAngles.range_error_within` turns along: the axes and the diagonals
+# (an outward normal is at most 35 degrees from one of them)
+PROBE_DIRECTIONS = np.vstack(
+    [np.vstack([np.eye(3), -np.eye(3)])]
+    + [np.array(d, dtype=float) / np.sqrt(3.0) for d in itertools.product((-1, 1), repeat=3)]
+)
 
 
 class ShoulderAngles:
@@ -108,6 +114,25 @@ class ShoulderAngles:
         lo, hi = np.asarray(lower_rad, float), np.asarray(upper_rad, float)
         angles = np.asarray(angles_rad, dtype=float)
         return self._inside(self.rotation(angles), angles, lo, hi)[:2]
+
+    def range_error_within(
+        self,
+        angles_rad: np.ndarray,
+        lower_rad: np.ndarray,
+        upper_rad: np.ndarray,
+        radius_rad: float,
+    ) -> float:
+        """The largest rotation past the bounds [rad] of the orientations ``radius_rad`` [rad]
+        from that of ``angles_rad``, turned about 14 directions (the body axes and diagonals):
+        above 0 where a rotation that small can take the shoulder out of its range. The angles'
+        room says nothing of this near the singularity (a tiny rotation there can need angles
+        far out along the singular direction); about 3 ms per direction."""
+        lo, hi = np.asarray(lower_rad, float), np.asarray(upper_rad, float)
+        angles = np.asarray(angles_rad, dtype=float)
+        R = self.rotation(angles)
+        return max(
+            self._inside(R @ pin.exp3(radius_rad * u), angles, lo, hi)[1] for u in PROBE_DIRECTIONS
+        )
 
     def _inside(self, target, ref, lo, hi) -> tuple[np.ndarray, float, np.ndarray | None]:
         """The angles in the box nearest ``ref`` whose orientation is nearest ``target``, the
