@@ -11,16 +11,13 @@ changes.
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from dataclasses import dataclass
-from importlib import resources
-from pathlib import Path
 from typing import Any
 
 from toolkit.errors import ArgumentError, SceneError
 from toolkit.execution_spec import DisturbanceSpec, disturbance_components
 from toolkit.scene import Scene
-from toolkit.table import Table, as_table, file_keys, read_fields
+from toolkit.table import Table, as_table, data_file_path, file_keys, read_fields, read_toml_file
 
 _PERSON_KEYS = (
     "name",
@@ -117,38 +114,14 @@ class Battery:
         raise SceneError(f"no condition named {name!r}", key="conditions", source=self.name)
 
 
-def _read_toml(path: Path, kind: str) -> dict[str, Any]:
-    try:
-        return tomllib.loads(path.read_text())
-    except FileNotFoundError as exc:
-        raise SceneError(f"no such {kind} file", source=str(path)) from exc
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SceneError(f"cannot read: {exc}", source=str(path)) from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"not valid TOML: {exc}", source=str(path)) from exc
-
-
-def _resolve(name: str, package: str, kind: str) -> Path:
-    p = Path(name)
-    if p.suffix == ".toml":
-        return p
-    builtin = resources.files(package).joinpath(f"{name}.toml")
-    if not builtin.is_file():
-        names = sorted(
-            f.name[:-5] for f in resources.files(package).iterdir() if f.name.endswith(".toml")
-        )
-        raise SceneError(f"no built-in {kind} {name!r}; built-in: {', '.join(names)}")
-    return Path(str(builtin))
-
-
 def load_person(name: str) -> Person:
     """A built-in person (``p5_woman``, ``p95_man``) or a person TOML path.
 
     Raises:
         SceneError: unknown, unreadable or malformed, naming the key.
     """
-    path = _resolve(name, "urdf.persons", "person")
-    t = Table(_read_toml(path, "person"), "", str(path)).expect(*_PERSON_KEYS)
+    path = data_file_path(name, "urdf.persons", "person")
+    t = Table(read_toml_file(path, "person"), "", str(path)).expect(*_PERSON_KEYS)
     person = Person(
         name=t.string("name"),
         description=t.string("description"),
@@ -168,8 +141,8 @@ def load_battery(name: str) -> Battery:
         SceneError: unknown, unreadable or malformed (an unknown disturbance or key, a
             duplicate condition name), naming the key.
     """
-    path = _resolve(name, "urdf.batteries", "battery")
-    data = _read_toml(path, "battery")
+    path = data_file_path(name, "urdf.batteries", "battery")
+    data = read_toml_file(path, "battery")
     t = Table(data, "", str(path)).expect("name", "description", "conditions")
     battery_name, description = t.string("name"), t.string("description")
     raw = t.raw("conditions")

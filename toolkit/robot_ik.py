@@ -101,6 +101,24 @@ class RobotIK:
         self.lower = model.x_lower[:6].copy()
         self.upper = model.x_upper[:6].copy()
 
+    @classmethod
+    def from_frames(
+        cls,
+        T_world_base: np.ndarray,
+        T_grasp_tool: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+    ) -> RobotIK:
+        """The IK of a UR5 whose ``base_link`` is at ``T_world_base`` (4x4), for the pose of a
+        frame that ``tool0`` is at ``T_grasp_tool`` (4x4) from, within joint limits ``lower`` ..
+        ``upper`` (6) [rad] (a second robot, not the scene's)."""
+        ik = cls.__new__(cls)
+        ik._T_base_world = np.linalg.inv(np.asarray(T_world_base, dtype=float))
+        ik._T_grasp_tool = np.asarray(T_grasp_tool, dtype=float)
+        ik.lower = np.array(lower, dtype=float)
+        ik.upper = np.array(upper, dtype=float)
+        return ik
+
     def branches(self, T_world_grasp: np.ndarray) -> np.ndarray:
         """All branches (k, 6) [rad], angles in (-pi, pi]; k = 0 when the pose is out of reach."""
         T_base_tool = self._T_base_world @ T_world_grasp @ self._T_grasp_tool

@@ -1,9 +1,10 @@
 """Reading TOML tables strictly: every key read once, with its unit in its name and its bounds.
 
-`Table` is the reader every data file uses (scenes, persons, batteries). `read_fields` reads a
-whole table into a frozen dataclass whose fields declare their bounds once, with `bounded`: the
-key in the file is the field's name, or with ``degrees=True`` the same name in degrees
-(``_deg`` for ``_rad``), converted to radians.
+`Table` is the reader every data file uses (scenes, persons, batteries, bathing tasks).
+`read_fields` reads a whole table into a frozen dataclass whose fields declare their bounds once,
+with `bounded`: the key in the file is the field's name, or with ``degrees=True`` the same name
+in degrees (``_deg`` for ``_rad``), converted to radians. `read_toml_file` and `data_file_path`
+find and parse a data file, built-in or given by path.
 """
 
 from __future__ import annotations
@@ -11,7 +12,10 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import tomllib
 from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
 from typing import Any, TypeVar
 
 from toolkit.errors import SceneError
@@ -198,3 +202,37 @@ def as_table(spec: Any) -> dict[str, Any]:
             )
         out[file_key(f)] = list(value) if isinstance(value, tuple) else value
     return out
+
+
+def read_toml_file(path: Path, kind: str) -> dict[str, Any]:
+    """The TOML document of the ``kind`` file at ``path`` ("person", "battery", ...).
+
+    Raises:
+        SceneError: absent, unreadable or not TOML, naming the file.
+    """
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError as exc:
+        raise SceneError(f"no such {kind} file", source=str(path)) from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SceneError(f"cannot read: {exc}", source=str(path)) from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"not valid TOML: {exc}", source=str(path)) from exc
+
+
+def data_file_path(name: str, package: str, kind: str) -> Path:
+    """A ``.toml`` path as given, or the built-in ``name`` of ``package`` (``urdf.persons``).
+
+    Raises:
+        SceneError: no built-in of that name (the built-in ones listed).
+    """
+    p = Path(name)
+    if p.suffix == ".toml":
+        return p
+    builtin = resources.files(package).joinpath(f"{name}.toml")
+    if not builtin.is_file():
+        names = sorted(
+            f.name[:-5] for f in resources.files(package).iterdir() if f.name.endswith(".toml")
+        )
+        raise SceneError(f"no built-in {kind} {name!r}; built-in: {', '.join(names)}")
+    return Path(str(builtin))

@@ -1,0 +1,238 @@
+"""The wiping robot: the scene's UR5 on a pedestal of its own, a plate with a cloth pad on its
+flange, its poses on the skin by closed-form IK, and its collisions.
+
+`WiperModel` builds a Pinocchio model and coal geometry of the wiper in the world frame (links
+and joints named ``wiper_...``): the robot's own collision meshes, a rod from the flange to the
+plate, the plate and the pad. The ``wiper_pad`` frame sits on the pad's face, its z axis out of
+the face (into the skin when wiping). `WiperModel.poses_on` solves the wiper for the pad on a
+skin target, its face on the skin and its z axis along the inward normal, over rolls about the
+normal; `WiperModel.collisions` checks a wiper state against the scene at a state of the
+holder and the arm: the wiper's links, rod and plate against everything (the scene's obstacles,
+the holder robot and its gripper, the arm), the pad against everything but the arm's skin,
+where it is meant to be.
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from toolkit.bathing.task import BathingTask
+from toolkit.human_arm import origin_xml
+from toolkit.model import ROBOT_TOOL_FRAME, CoupledModel, robot_resources
+from toolkit.robot_ik import RobotIK
+from toolkit.scene import Scene
+
+PREFIX = "wiper_"
+PAD_FRAME = "wiper_pad"
+ROD_RADIUS_M = 0.01  # the rod from the flange to the plate [m]
+TOUCH_M = 1e-3  # the pad on the skin: the skin within this of the pad's face [m]
+
+
+@dataclass(frozen=True)
+class WiperCollision:
+    """A wiper part in collision: its name and the scene's object (as `CoupledModel.owners`)."""
+
+    part: str
+    other: str
+
+
+def _centre(obj: pin.GeometryObject, placement: pin.SE3) -> np.ndarray:
+    """The world centre of ``obj``'s bounding sphere (its local box's centre) [m]."""
+    return placement.act(np.asarray(obj.geometry.aabb_center))
+
+
+def _bound(geometry: pin.GeometryModel) -> None:
+    """Compute every object's local bounding box (and so its bounding sphere)."""
+    for obj in geometry.geometryObjects:
+        obj.geometry.computeLocalAABB()
+
+
+def _box_xml(size: tuple[float, float, float], z_m: float) -> str:
+    T = np.eye(4)
+    T[2, 3] = z_m
+    dims = " ".join(repr(float(v)) for v in size)
+    return f"<collision>{origin_xml(T)}<geometry><box size={dims!r}/></geometry></collision>"
+
+
+def wiper_urdf(scene: Scene, task: BathingTask) -> str:
+    """URDF text of the wiper in the world frame: the scene's robot renamed ``wiper_...`` on
+    the task's base, with its tool (``package://`` meshes, as the robot's URDF has them)."""
+    res = robot_resources(scene.robot.urdf, scene.robot.srdf)
+    robot = ET.parse(res.urdf_path).getroot()
+    keep = []
+    for el in list(robot):
+        if el.tag not in ("link", "joint") or (el.tag == "link" and el.get("name") == "world"):
+            continue
+        if el.tag == "joint" and el.find("parent").get("link") == "world":
+            continue
+        el = ET.fromstring(ET.tostring(el))
+        el.set("name", PREFIX + el.get("name"))
+        for tag in ("parent", "child"):
+            sub = el.find(tag)
+            if sub is not None:
+                sub.set("link", PREFIX + sub.get("link"))
+        keep.append(ET.tostring(el, encoding="unicode"))
+    tool = task.tool
+    base = np.eye(4)
+    base[:3, :3] = pin.rpy.rpyToMatrix(*task.wiper.base_rpy_rad)
+    base[:3, 3] = task.wiper.base_xyz_m
+    plate_z = tool.flange_to_pad_m - tool.pad_thickness_m - 0.5 * tool.plate_thickness_m
+    rod_length = tool.flange_to_pad_m - tool.pad_thickness_m - tool.plate_thickness_m
+    rod = np.eye(4)
+    rod[2, 3] = 0.5 * rod_length
+    pad = np.eye(4)
+    pad[2, 3] = tool.flange_to_pad_m
+    size = (tool.plate_length_m, tool.plate_width_m)
+    pad_z = tool.flange_to_pad_m - 0.5 * tool.pad_thickness_m
+    inertial = (
+        '<inertial><mass value="0.001"/><origin xyz="0 0 0"/>'
+        '<inertia ixx="1e-6" ixy="0" ixz="0" iyy="1e-6" iyz="0" izz="1e-6"/></inertial>'
+    )
+    parts = [
+        '<robot name="wiper">',
+        '<link name="world"/>',
+        f'<joint name="wiper_base_joint" type="fixed"><parent link="world"/>'
+        f'<child link="{PREFIX}base_link"/>{origin_xml(base)}</joint>',
+        *keep,
+        f'<link name="{PREFIX}rod">{inertial}<collision>{origin_xml(rod)}<geometry>'
+        f'<cylinder radius="{ROD_RADIUS_M!r}" length="{rod_length!r}"/></geometry></collision>'
+        "</link>",
+        f'<joint name="wiper_rod_joint" type="fixed"><parent link="{PREFIX}{ROBOT_TOOL_FRAME}"/>'
+        f'<child link="{PREFIX}rod"/>{origin_xml(np.eye(4))}</joint>',
+        f'<link name="{PREFIX}plate">{inertial}'
+        f"{_box_xml((*size, tool.plate_thickness_m), plate_z)}</link>",
+        f'<joint name="wiper_plate_joint" type="fixed"><parent link="{PREFIX}{ROBOT_TOOL_FRAME}"/>'
+        f'<child link="{PREFIX}plate"/>{origin_xml(np.eye(4))}</joint>',
+        f'<link name="{PREFIX}pad_link">{inertial}'
+        f"{_box_xml((*size, tool.pad_thickness_m), pad_z)}"
+        "</link>",
+        f'<joint name="wiper_pad_link_joint" type="fixed">'
+        f'<parent link="{PREFIX}{ROBOT_TOOL_FRAME}"/><child link="{PREFIX}pad_link"/>'
+        f"{origin_xml(np.eye(4))}</joint>",
+        f'<link name="{PAD_FRAME}"/>',
+        f'<joint name="wiper_pad_joint" type="fixed"><parent link="{PREFIX}{ROBOT_TOOL_FRAME}"/>'
+        f'<child link="{PAD_FRAME}"/>{origin_xml(pad)}</joint>',
+        "</robot>",
+    ]
+    return "\n".join(parts)
+
+
+class WiperModel:
+    """The wiper of ``task`` in ``scene``: kinematics, IK for pad poses, collisions.
+
+    Args:
+        scene: The scene (its robot model is the wiper's).
+        task: The bathing task (the wiper's base and tool).
+    """
+
+    def __init__(self, scene: Scene, task: BathingTask) -> None:
+        res = robot_resources(scene.robot.urdf, scene.robot.srdf)
+        self.urdf_text = wiper_urdf(scene, task)
+        self.model = pin.buildModelFromXML(self.urdf_text)
+        self.data = self.model.createData()
+        self.geometry = pin.buildGeomFromUrdfString(
+            self.model, self.urdf_text, pin.COLLISION, package_dirs=[str(res.package_dir)]
+        )
+        self.geometry_data = pin.GeometryData(self.geometry)
+        _bound(self.geometry)
+        self._bounded: set[int] = set()  # the scene models whose objects are bounded
+        self.parts = [
+            self.model.frames[o.parentFrame].name.removeprefix(PREFIX)
+            for o in self.geometry.geometryObjects
+        ]
+        self.frame_pad = self.model.getFrameId(PAD_FRAME)
+        self.lower = self.model.lowerPositionLimit.copy()
+        self.upper = self.model.upperPositionLimit.copy()
+        self.rest = np.array(task.wiper.rest_rad)
+        q0 = np.zeros(self.model.nq)
+        pin.framesForwardKinematics(self.model, self.data, q0)
+        T_world_base = self.data.oMf[self.model.getFrameId(PREFIX + "base_link")].homogeneous
+        T_world_pad = self.data.oMf[self.frame_pad].homogeneous
+        T_world_tool = self.data.oMf[self.model.getFrameId(PREFIX + ROBOT_TOOL_FRAME)].homogeneous
+        self.ik = RobotIK.from_frames(
+            T_world_base, np.linalg.inv(T_world_pad) @ T_world_tool, self.lower, self.upper
+        )
+
+    def pad_pose(self, q: np.ndarray) -> pin.SE3:
+        """World pose of the pad's face (``wiper_pad``) at joint angles ``q`` (6)."""
+        pin.framesForwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
+        return pin.SE3(self.data.oMf[self.frame_pad])
+
+    def poses_on(
+        self, point_m: np.ndarray, normal: np.ndarray, rolls: int, seed: np.ndarray
+    ) -> list[np.ndarray]:
+        """Joint angles (6) that put the pad's face on ``point_m`` [m] with its z axis along
+        ``-normal`` (the skin's outward unit normal), at ``rolls`` rolls about the normal: for
+        each roll the in-limit branch nearest ``seed``, nearest rolls first."""
+        z = -np.asarray(normal, dtype=float)
+        z /= np.linalg.norm(z)
+        helper = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+        x0 = np.cross(helper, z)
+        x0 /= np.linalg.norm(x0)
+        found = []
+        for k in range(rolls):
+            a = 2.0 * math.pi * k / rolls
+            x = math.cos(a) * x0 + math.sin(a) * np.cross(z, x0)
+            T = np.eye(4)
+            T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+            T[:3, 3] = point_m
+            sol = self.ik.nearest(T, seed)
+            if sol is not None:
+                found.append((sol.distance_rad, sol.q))
+        found.sort(key=lambda f: f[0])
+        return [q for _, q in found]
+
+    def collisions(
+        self, q: np.ndarray, scene_model: CoupledModel, x: np.ndarray
+    ) -> list[WiperCollision]:
+        """What the wiper at ``q`` (6) collides with in the scene at the holder and arm state
+        ``x`` (10): every contact but the pad's on the arm's skin."""
+        pin.updateGeometryPlacements(
+            self.model, self.data, self.geometry, self.geometry_data, np.asarray(q, dtype=float)
+        )
+        scene_model.forward(x)
+        pin.updateGeometryPlacements(
+            scene_model.model,
+            scene_model.data,
+            scene_model.geom_model,
+            scene_model.geom_data,
+            scene_model.q_from_x(x),
+        )
+        if id(scene_model) not in self._bounded:
+            _bound(scene_model.geom_model)
+            self._bounded.add(id(scene_model))
+        out = []
+        request, result = coal.CollisionRequest(), coal.CollisionResult()
+        others = scene_model.geom_model.geometryObjects
+        centres = [_centre(o, scene_model.geom_data.oMg[j]) for j, o in enumerate(others)]
+        for i, obj in enumerate(self.geometry.geometryObjects):
+            part = self.parts[i]
+            T_a = self.geometry_data.oMg[i]
+            centre = _centre(obj, T_a)
+            for j, other in enumerate(others):
+                owner = scene_model.owners[j]
+                if part == "pad_link" and owner.startswith("human_"):
+                    continue  # the pad on the skin: where it is meant to be
+                reach = obj.geometry.aabb_radius + other.geometry.aabb_radius
+                if np.linalg.norm(centre - centres[j]) > reach:
+                    continue  # their bounding spheres apart
+                result.clear()
+                if coal.collide(
+                    obj.geometry,
+                    coal.Transform3s(T_a.rotation, T_a.translation),
+                    other.geometry,
+                    coal.Transform3s(
+                        scene_model.geom_data.oMg[j].rotation,
+                        scene_model.geom_data.oMg[j].translation,
+                    ),
+                    request,
+                    result,
+                ):
+                    out.append(WiperCollision(part, owner))
+        return out
