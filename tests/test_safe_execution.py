@@ -30,6 +30,7 @@ from planners.execution import (
     timed_path,
 )
 from planners.execution.actions import ABORT, HOLD, REGRASP_ESTIMATE, REPAIR, YIELD
+from planners.execution.repair import RECONNECT_OFFSETS
 from planners.goals import sample_goal
 from planners.plan import plan
 from toolkit import (
@@ -725,10 +726,13 @@ def test_a_slip_repair_waits_for_the_reconnection_not_for_the_whole_plan(monkeyp
     from planners.execution.executor import _Task
 
     resolved = _Task._resolved
+    heads = []  # (waypoints re-solved before the reconnection, the plan's waypoints left)
 
     def slow_later(self, waypoints, before, joins=True):
         if joins:  # the waypoints past the reconnection's reach
             time_module.sleep(0.2)
+        else:
+            heads.append(len(waypoints))
         return resolved(self, waypoints, before, joins)
 
     monkeypatch.setattr(_Task, "_resolved", slow_later)
@@ -737,6 +741,9 @@ def test_a_slip_repair_waits_for_the_reconnection_not_for_the_whole_plan(monkeyp
     e = execute(system, system.rest_state(), goal, seed=3, disturbance="slip")
     assert e.repairs >= 1 and any(ev.action == REPAIR for ev in e.events)
     assert max(e.replan_latencies_s) < 0.2
+    # and waits for the nearer reconnections' waypoints only (they joined): the arm's nearest
+    # waypoint and the two nearest offsets, not the farthest one (30 waypoints on)
+    assert heads and max(heads) < max(RECONNECT_OFFSETS), heads
 
 
 def test_a_held_robot_keeps_bearing_the_load_of_a_person_pushing(monkeypatch) -> None:

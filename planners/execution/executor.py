@@ -99,6 +99,9 @@ from toolkit import (
 )
 
 SETTLE_S = 0.3  # after a trajectory ends, before the goal is judged [s]
+# a slip repair re-solves the waypoints of the nearer reconnections first (the robot waits for
+# them: most reconnections join there), the farther ones only where those do not join
+NEAR_OFFSETS = RECONNECT_OFFSETS[:2]
 REACH_SLACK = 4  # waypoints re-solved past the farthest a reconnection from the arm's nearest tries
 SCALE_RATE_PER_S = 5.0  # how fast the time scaling may change [1/s]
 CLEARANCE_PUSH_M = 5e-4  # the clearance this much below the plan's is a push toward collision
@@ -599,10 +602,15 @@ class _Task:
         if not corr.success:
             self.event(NOTE, f"no correction from the measured state: {corr.reason}")
             return None
-        remaining, later = self._remaining(corr.end)
+        remaining, later = self._remaining(corr.end, NEAR_OFFSETS)
         action, joined, deferred_s = REPAIR, None, 0.0
         if why != "trajectory ended away from the goal" and len(remaining):
             joined = reconnect(ctx.system, corr.end, remaining)
+            if joined is None and len(later):
+                # the nearer waypoints re-solved for a moved grasp did not join: the farther
+                # ones too, and the reconnection tried again
+                remaining, later = self._remaining(corr.end)
+                joined = None if not len(remaining) else reconnect(ctx.system, corr.end, remaining)
         if joined is not None and len(later):
             # the plan's waypoints past the reconnection's reach, re-solved for the moved grasp:
             # work the robot does while it moves on the first part (not waited for)
@@ -642,12 +650,14 @@ class _Task:
         path = np.vstack([corr.path, segment[1:], rest[1:]])
         return action, concatenate(first, tail), path, detail, slip, ready
 
-    def _remaining(self, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _remaining(
+        self, start: np.ndarray, offsets: tuple[int, ...] = RECONNECT_OFFSETS
+    ) -> tuple[np.ndarray, np.ndarray]:
         """The current path's waypoints from where the trajectory is, on the current grasp
         model: all of them, or where the grasp moved, the first ones a reconnection from
-        ``start`` may reach (its arm's nearest waypoint and `RECONNECT_OFFSETS` past it)
-        re-solved for the robot and certified, and the others as they are (`_resolved` takes
-        them on); empty where there are none."""
+        ``start`` may reach (its arm's nearest waypoint and ``offsets`` past it) re-solved for
+        the robot and certified, and the others as they are (`_resolved` takes them on); empty
+        where there are none."""
         none = np.empty((0, 10))
         if self.traj is None or not len(self.path):
             return none, none
@@ -662,7 +672,7 @@ class _Task:
         # the re-solve moves the robot's joints only: the arm's nearest waypoint is the one
         # the reconnection will find nearest, give or take a few
         arm_gap = np.abs(rest[:RECONNECT_WINDOW, 6:] - start[6:]).max(axis=1)
-        reach = int(np.argmin(arm_gap)) + max(RECONNECT_OFFSETS) + 1 + REACH_SLACK
+        reach = int(np.argmin(arm_gap)) + max(offsets) + 1 + REACH_SLACK
         head = self._resolved(rest[:reach], rest[0], joins=False)
         if head is None:
             return none, none
