@@ -16,6 +16,7 @@ joint. toppra enforces them at its grid points, so they are applied with a small
 
 from __future__ import annotations
 
+import functools
 import itertools
 import logging
 import math
@@ -146,10 +147,7 @@ def time_parameterize(
         SceneError: the scene has no ``[timing]`` table.
         TimingError: the limits still exceeded after `SLOWDOWN_PASSES` uniform slow-downs.
     """
-    import toppra
-    import toppra.algorithm
-    import toppra.constraint
-
+    toppra = _toppra()
     path = np.asarray(path, dtype=float)
     if path.ndim != 2 or path.shape[1] != 10 or len(path) < 1 or not np.all(np.isfinite(path)):
         raise ArgumentError("path", f"expected a finite (n, 10) array, got shape {path.shape}")
@@ -210,6 +208,22 @@ def time_parameterize(
     return Trajectory(times, positions, velocities, accelerations, duration)
 
 
+@functools.cache
+def _toppra() -> Any:
+    """toppra, imported once, its optional-solver lookup answered from memory: every `TOPPRA`
+    construction asks `toppra.solverwrapper.available_solvers`, which searches ``sys.path`` for
+    two optional packages (about 0.6 ms, a fifth of timing a short reconnection), though what is
+    installed does not change while a process runs. The answer is the library's own."""
+    import toppra
+    import toppra.algorithm
+    import toppra.constraint
+    import toppra.solverwrapper
+
+    found = toppra.solverwrapper.available_solvers(output_msg=False)
+    toppra.solverwrapper.available_solvers = lambda output_msg=True: found
+    return toppra
+
+
 _CONSTRAINTS: dict[bytes, list[Any]] = {}
 
 
@@ -217,8 +231,7 @@ def _constraints(speed: np.ndarray, accel: np.ndarray) -> list[Any]:
     """toppra's speed and acceleration constraints at `LIMIT_MARGIN` of ``speed`` and
     ``accel`` (10,), built once per limits (building them formats their arrays for toppra's
     log: a few milliseconds, each time a repair is timed)."""
-    import toppra.constraint
-
+    toppra = _toppra()
     key = speed.tobytes() + accel.tobytes()
     if key not in _CONSTRAINTS:
         _CONSTRAINTS[key] = [

@@ -26,6 +26,9 @@ from planners.timing import (
 from toolkit import CoupledSystem, TimingError
 from toolkit.batched_validity import batched_validity
 
+# samples up to this many are checked by the one-state test, more in one batch (the batched
+# test's fixed cost, about 1 ms, is some ten one-state tests; both give the same verdicts)
+ONE_STATE_SAMPLES = 8
 REFINEMENTS = 2  # times a path is made denser before a failing sample is an error
 # between a correction's waypoints the contact residual may exceed theirs by at most this much
 # (m, rad): the robot's reference is what holds the arm, so a sample off the manifold turns the
@@ -56,13 +59,23 @@ def _first_invalid(system: CoupledSystem, traj: Trajectory) -> tuple[float, str]
     first_out = int(np.argmax(out.any(axis=1))) if out.any() else len(traj.times_s)
     step = system.scene.tolerances.max_step_rad
     idx = check_indices(traj, 0.5 * step)
-    batch = batched_validity(system).check(traj.positions[idx])
-    first_bad = idx[int(np.argmin(batch.valid))] if not batch.valid.all() else len(traj.times_s)
+    first_bad, why = len(traj.times_s), ""
+    if len(idx) <= ONE_STATE_SAMPLES:  # a short reconnection: below the batch's fixed cost
+        for i in idx:
+            verdict = system.validity.is_valid(traj.positions[i])
+            if not verdict:
+                first_bad, why = int(i), verdict.reason
+                break
+    else:
+        batch = batched_validity(system).check(traj.positions[idx])
+        if not batch.valid.all():
+            k = int(np.argmin(batch.valid))
+            first_bad, why = int(idx[k]), str(batch.reason[k])
     if first_out < first_bad:
         j = int(np.argmax(out[first_out]))
         return float(traj.times_s[first_out]), "robot_limits" if j < 6 else "human_rom"
     if first_bad < len(traj.times_s):
-        return float(traj.times_s[first_bad]), str(batch.reason[int(np.argmin(batch.valid))])
+        return float(traj.times_s[first_bad]), why
     return None
 
 
