@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import coal
@@ -9,7 +10,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from toolkit import SceneError, StateError
+from planners.bathing import METHODS, NextPoseOptions, choose_next_pose, plan_wiping
+from toolkit import ArgumentError, SceneError, StateError
 from toolkit.bathing import (
     PAD_FRAME,
     WiperModel,
@@ -39,6 +41,29 @@ def wiper(task, supine):
 @pytest.fixture(scope="module")
 def reach(wiper, supine, targets):
     return reach_targets(wiper, supine.model, supine.rest_state(), targets)
+
+
+def _coal_distances(wiper, supine, q) -> list[tuple[str, str, float]]:
+    """Every wiper part's coal distance to every object of the scene at the rest state."""
+    m, x = supine.model, supine.rest_state()
+    pin.updateGeometryPlacements(m.model, m.data, m.geom_model, m.geom_data, m.q_from_x(x))
+    pin.updateGeometryPlacements(wiper.model, wiper.data, wiper.geometry, wiper.geometry_data, q)
+    req, res, out = coal.DistanceRequest(), coal.DistanceResult(), []
+    for a, obj in enumerate(wiper.geometry.geometryObjects):
+        Ta = wiper.geometry_data.oMg[a]
+        for b, other in enumerate(m.geom_model.geometryObjects):
+            Tb = m.geom_data.oMg[b]
+            res.clear()
+            d = coal.distance(
+                obj.geometry,
+                coal.Transform3s(Ta.rotation, Ta.translation),
+                other.geometry,
+                coal.Transform3s(Tb.rotation, Tb.translation),
+                req,
+                res,
+            )
+            out.append((wiper.parts[a], m.owners[b], d))
+    return out
 
 
 def test_the_task_file_is_read_strictly(tmp_path, task) -> None:
@@ -132,31 +157,10 @@ def test_a_pad_pose_puts_the_face_on_the_target_along_the_normal(wiper, supine, 
 def test_a_reachable_pose_touches_nothing_but_the_skin_under_the_pad(wiper, supine, reach):
     """Every wiper part's coal distance to every object of the scene, without the bounding
     spheres the check uses: apart, except the pad on the arm."""
-    x = supine.rest_state()
-    m = supine.model
-    pin.updateGeometryPlacements(m.model, m.data, m.geom_model, m.geom_data, m.q_from_x(x))
-    req, res = coal.DistanceRequest(), coal.DistanceResult()
     for i in np.flatnonzero(reach.reachable)[:6]:
-        q = reach.q[i]
-        pin.updateGeometryPlacements(
-            wiper.model, wiper.data, wiper.geometry, wiper.geometry_data, q
-        )
-        for a, obj in enumerate(wiper.geometry.geometryObjects):
-            Ta = wiper.geometry_data.oMg[a]
-            for b, other in enumerate(m.geom_model.geometryObjects):
-                if wiper.parts[a] == "pad_link" and m.owners[b].startswith("human_"):
-                    continue
-                Tb = m.geom_data.oMg[b]
-                res.clear()
-                d = coal.distance(
-                    obj.geometry,
-                    coal.Transform3s(Ta.rotation, Ta.translation),
-                    other.geometry,
-                    coal.Transform3s(Tb.rotation, Tb.translation),
-                    req,
-                    res,
-                )
-                assert d > 0.0, (wiper.parts[a], m.owners[b])
+        for part, other, d in _coal_distances(wiper, supine, reach.q[i]):
+            if not (part == "pad_link" and other.startswith("human_")):
+                assert d > 0.0, (part, other)
 
 
 def test_a_pad_pushed_into_the_bed_is_a_collision(wiper, supine, targets, reach) -> None:
@@ -168,7 +172,7 @@ def test_a_pad_pushed_into_the_bed_is_a_collision(wiper, supine, targets, reach)
     down[2, 3] = bed_top.pose.xyz_m[2] + 0.5 * bed_top.size_m[2] - 0.05
     sol = wiper.ik.nearest(down, reach.q[i])
     assert sol is not None
-    hits = wiper.collisions(sol.q, supine.model, supine.rest_state())
+    hits = wiper.collisions(sol.q, wiper.scene_at(supine.model, supine.rest_state()))
     assert any(h.other == "bed" for h in hits)
 
 
@@ -186,3 +190,141 @@ def test_a_state_outside_the_limits_is_refused(wiper, supine, targets) -> None:
         reach_targets(wiper, supine.model, x, targets)
     with pytest.raises(StateError):
         targets_in_world(supine.model, np.full(10, np.nan), targets)
+
+
+# -- the next arm pose ------------------------------------------------------------------------
+SMALL = NextPoseOptions(candidates=5, refine=1, steps_rad=(0.3,))
+
+
+@pytest.fixture(scope="module")
+def next_poses(supine, wiper, targets, reach):
+    """Both methods on the same draw, for the targets the wiper cannot reach at the rest pose."""
+    remaining = ~reach.reachable
+    x = supine.rest_state()
+    return remaining, {
+        method: choose_next_pose(
+            supine, wiper, targets, x, remaining, np.random.default_rng(7), method, SMALL
+        )
+        for method in METHODS
+    }
+
+
+def test_the_optimised_pose_exposes_at_least_every_candidate_of_the_draw(next_poses) -> None:
+    remaining, chosen = next_poses
+    drawn = chosen["random"].ranked  # the random method scores the draw alone
+    assert len(drawn) == SMALL.candidates
+    best = chosen["optimised"].best
+    assert best.exposed >= max(p.exposed for p in drawn) == chosen["optimised"].best_drawn_exposed
+    assert best.exposed == int((best.reach.reachable & remaining).sum())
+    # the random method keeps the original's score: 0.9 share + 0.1 closeness
+    r = chosen["random"].best
+    assert r.score == pytest.approx(0.9 * r.exposed / remaining.sum() + 0.1 * r.closeness)
+    assert r.score == max(p.score for p in drawn)
+
+
+def test_every_scored_pose_is_a_valid_state_holding_the_arm(supine, next_poses) -> None:
+    """Checked by the one-state validity test and Pinocchio's grasp frames."""
+    _, chosen = next_poses
+    tol = supine.scene.tolerances
+    for p in chosen["optimised"].ranked:
+        assert supine.validity.is_valid(p.state)
+        err = supine.constraint.error(p.state)
+        assert err.pos_m <= tol.contact_pos_m and err.rot_rad <= tol.contact_rot_rad
+
+
+def test_bad_next_pose_arguments_are_refused(supine, wiper, targets) -> None:
+    x, rng = supine.rest_state(), np.random.default_rng(0)
+    with pytest.raises(ArgumentError, match="method"):
+        choose_next_pose(supine, wiper, targets, x, np.ones(len(targets), bool), rng, "best")
+    with pytest.raises(ArgumentError, match="remaining"):
+        choose_next_pose(supine, wiper, targets, x, np.ones(3, bool), rng)
+    with pytest.raises(ArgumentError, match="candidates"):
+        NextPoseOptions(candidates=0)
+
+
+# -- the wiper's strokes ------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def wiping(wiper, supine, targets, reach, task):
+    return plan_wiping(
+        wiper,
+        supine.model,
+        supine.rest_state(),
+        targets,
+        reach,
+        np.ones(len(targets), bool),
+        task.targets.wiped_within_m,
+        np.random.default_rng(0),
+    )
+
+
+def test_strokes_slide_the_pad_along_the_limb_from_the_rest_and_back(wiper, wiping, targets):
+    from planners.bathing.wiping import JOINT_STEP_RAD, MAX_STROKE_JUMP_RAD, STEP_M
+
+    assert wiping.strokes and wiping.wiped.sum() >= len(wiping.strokes)
+    np.testing.assert_allclose(wiping.path[0], wiper.rest)
+    np.testing.assert_allclose(wiping.path[-1], wiper.rest)
+    steps = np.abs(np.diff(wiping.path, axis=0)).max(axis=1)
+    assert steps.max() <= max(JOINT_STEP_RAD, MAX_STROKE_JUMP_RAD) + 1e-9
+    for s in wiping.strokes:
+        pads = np.array([wiper.pad_pose(q).translation for q in s.q])  # Pinocchio FK
+        np.testing.assert_allclose(pads, s.pad_m, atol=1e-6)
+        on = s.pad_m[s.contact]
+        assert np.linalg.norm(np.diff(on, axis=0), axis=1).max(initial=0.0) <= STEP_M + 1e-9
+        assert not s.contact[0] and not s.contact[-1]  # approach and retreat off the skin
+
+
+def test_a_stroke_touches_the_skin_with_the_pad_and_nothing_else(wiper, supine, wiping):
+    """coal's distances, without the bounding spheres: on the stroke the pad touches the arm
+    and every other pair is apart; off it (approach, retreat, moves) everything is apart."""
+    s = wiping.strokes[0]
+    for q, c in zip(s.q, s.contact, strict=True):
+        d = _coal_distances(wiper, supine, q)
+        on_skin = [part == "pad_link" and other.startswith("human_") for part, other, _ in d]
+        skin = [v for (*_, v), k in zip(d, on_skin, strict=True) if k]
+        rest = [v for (*_, v), k in zip(d, on_skin, strict=True) if not k]
+        assert min(rest) > 0.0
+        assert (min(skin) < 1e-6) if c else (min(skin) > 0.0)
+    moves = np.flatnonzero(~wiping.contact)
+    for k in moves[:: max(1, len(moves) // 12)]:
+        assert min(v for *_, v in _coal_distances(wiper, supine, wiping.path[k])) > 0.0
+
+
+def test_a_target_counts_as_wiped_only_where_the_pad_passed_within_its_radius(
+    wiping, supine, targets, task
+):
+    positions, _ = targets_in_world(supine.model, supine.rest_state(), targets)
+    pads = np.vstack([s.pad_m[s.contact] for s in wiping.strokes])
+    d = np.linalg.norm(positions[:, None] - pads[None], axis=2).min(axis=1)
+    np.testing.assert_array_equal(wiping.wiped, d <= task.targets.wiped_within_m)
+    assert (~wiping.wiped).any()  # a pass above other skin does not count
+
+
+def test_a_free_move_goes_around_what_the_straight_line_hits(wiper, supine, reach) -> None:
+    """From the rest to the first reachable pose the straight joint-space line runs the tool into
+    the holder; the move found touches nothing (coal's distances) in steps of at most 0.05 rad."""
+    from planners.bathing.transfer import _line_free, free_move
+
+    x = supine.rest_state()
+    scene = wiper.scene_at(supine.model, x)
+    goal = reach.q[int(np.flatnonzero(reach.reachable)[0])]
+    assert not _line_free(wiper, scene, wiper.rest, goal, 0.05)
+    move = free_move(wiper, scene, wiper.rest, goal, np.random.default_rng(0), 0.05)
+    assert move is not None
+    np.testing.assert_allclose(move[-1], goal)
+    steps = np.abs(np.diff(np.vstack([wiper.rest, move]), axis=0)).max(axis=1)
+    assert steps.max() <= 0.05 + 1e-12
+    for q in move[:-1:4]:
+        assert min(d for *_, d in _coal_distances(wiper, supine, q)) > 0.0
+
+
+def test_the_rounds_benchmark_runs_at_a_tiny_size(tmp_path, capsys) -> None:
+    from eval.bench.bathing import main
+
+    out = tmp_path / "rounds.json"
+    argv = ["--rounds", "2", "--candidates", "2", "--method", "random", "--json", str(out)]
+    assert main(argv) == 0
+    rows = json.loads(out.read_text())["rounds"]
+    assert len(rows) == 2 and 0.0 < rows[0]["coverage"] <= rows[1]["coverage"] <= 1.0
+    assert rows[0]["next_exposes"] >= 0 and "round" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["--rounds", "0"])

@@ -16,7 +16,7 @@ from toolkit.bathing.task import (
     WiperSpec,
     load_bathing_task,
 )
-from toolkit.bathing.wiper import PAD_FRAME, WiperCollision, WiperModel, wiper_urdf
+from toolkit.bathing.wiper import PAD_FRAME, SceneAt, WiperCollision, WiperModel, wiper_urdf
 
 __all__ = [
     "PAD_FRAME",
@@ -25,6 +25,7 @@ __all__ = [
     "BathingTask",
     "ForceSpec",
     "Reach",
+    "SceneAt",
     "SkinTargets",
     "TargetSpec",
     "ToolSpec",

@@ -63,13 +63,14 @@ def reach_targets(
     reachable = np.zeros(n, dtype=bool)
     q = np.full((n, 6), np.nan)
     reasons = [""] * n
+    scene = wiper.scene_at(model, x)
     for i in np.flatnonzero(ask):
         poses = wiper.poses_on(positions[i], normals[i], rolls, wiper.rest)
         if not poses:
             reasons[i] = "no IK"
             continue
         for k, pose in enumerate(poses):
-            hits = wiper.collisions(pose, model, x)
+            hits = wiper.collisions(pose, scene, first=True)
             if not hits:
                 reachable[i], q[i] = True, pose
                 break

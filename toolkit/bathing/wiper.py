@@ -42,6 +42,26 @@ class WiperCollision:
     other: str
 
 
+@dataclass(frozen=True)
+class SceneAt:
+    """The scene's collision objects placed at one holder-and-arm state (`WiperModel.scene_at`).
+
+    Attributes:
+        geometries, transforms, owners: Per object: its coal geometry, world placement and
+            owner (as `toolkit.model.CoupledModel.owners`).
+        centres_m, radii_m: Per object, its bounding sphere's world centre (K, 3) and radius
+            (K,) [m].
+        skin: Per object, whether it is the arm's (K,).
+    """
+
+    geometries: list
+    transforms: list
+    owners: list[str]
+    centres_m: np.ndarray
+    radii_m: np.ndarray
+    skin: np.ndarray
+
+
 def _centre(obj: pin.GeometryObject, placement: pin.SE3) -> np.ndarray:
     """The world centre of ``obj``'s bounding sphere (its local box's centre) [m]."""
     return placement.act(np.asarray(obj.geometry.aabb_center))
@@ -188,51 +208,59 @@ class WiperModel:
         found.sort(key=lambda f: f[0])
         return [q for _, q in found]
 
-    def collisions(
-        self, q: np.ndarray, scene_model: CoupledModel, x: np.ndarray
-    ) -> list[WiperCollision]:
-        """What the wiper at ``q`` (6) collides with in the scene at the holder and arm state
-        ``x`` (10): every contact but the pad's on the arm's skin."""
-        pin.updateGeometryPlacements(
-            self.model, self.data, self.geometry, self.geometry_data, np.asarray(q, dtype=float)
-        )
-        scene_model.forward(x)
-        pin.updateGeometryPlacements(
-            scene_model.model,
-            scene_model.data,
-            scene_model.geom_model,
-            scene_model.geom_data,
-            scene_model.q_from_x(x),
-        )
+    def scene_at(self, scene_model: CoupledModel, x: np.ndarray) -> SceneAt:
+        """The scene's collision objects placed at the holder-and-arm state ``x`` (10), for
+        `collisions` at many wiper states."""
         if id(scene_model) not in self._bounded:
             _bound(scene_model.geom_model)
             self._bounded.add(id(scene_model))
+        m = scene_model
+        m.forward(x)
+        pin.updateGeometryPlacements(m.model, m.data, m.geom_model, m.geom_data, m.q_from_x(x))
+        objects = m.geom_model.geometryObjects
+        transforms = [
+            coal.Transform3s(m.geom_data.oMg[j].rotation, m.geom_data.oMg[j].translation)
+            for j in range(len(objects))
+        ]
+        return SceneAt(
+            geometries=[o.geometry for o in objects],
+            transforms=transforms,
+            owners=[m.owners[j] for j in range(len(objects))],
+            centres_m=np.array([_centre(o, m.geom_data.oMg[j]) for j, o in enumerate(objects)]),
+            radii_m=np.array([o.geometry.aabb_radius for o in objects]),
+            skin=np.array([m.owners[j].startswith("human_") for j in range(len(objects))]),
+        )
+
+    def collisions(
+        self, q: np.ndarray, scene: SceneAt, first: bool = False, skin: bool = True
+    ) -> list[WiperCollision]:
+        """What the wiper at ``q`` (6) collides with in ``scene`` (`scene_at`): every contact
+        but, with ``skin``, the pad's on the arm's skin (without, that one too: a move between
+        strokes); with ``first``, only the first found (the tool's parts are looked at first,
+        the links from the flange down)."""
+        pin.updateGeometryPlacements(
+            self.model, self.data, self.geometry, self.geometry_data, np.asarray(q, dtype=float)
+        )
         out = []
         request, result = coal.CollisionRequest(), coal.CollisionResult()
-        others = scene_model.geom_model.geometryObjects
-        centres = [_centre(o, scene_model.geom_data.oMg[j]) for j, o in enumerate(others)]
-        for i, obj in enumerate(self.geometry.geometryObjects):
+        objects = self.geometry.geometryObjects
+        for i in reversed(range(len(objects))):  # the tool's parts last in the model
+            obj = objects[i]
             part = self.parts[i]
             T_a = self.geometry_data.oMg[i]
-            centre = _centre(obj, T_a)
-            for j, other in enumerate(others):
-                owner = scene_model.owners[j]
-                if part == "pad_link" and owner.startswith("human_"):
-                    continue  # the pad on the skin: where it is meant to be
-                reach = obj.geometry.aabb_radius + other.geometry.aabb_radius
-                if np.linalg.norm(centre - centres[j]) > reach:
-                    continue  # their bounding spheres apart
+            gap = np.linalg.norm(scene.centres_m - _centre(obj, T_a), axis=1)
+            near = gap <= scene.radii_m + obj.geometry.aabb_radius  # bounding spheres meet
+            if part == "pad_link" and skin:
+                near &= ~scene.skin  # the pad on the skin: where it is meant to be
+            if not near.any():
+                continue
+            T = coal.Transform3s(T_a.rotation, T_a.translation)
+            for j in np.flatnonzero(near):
                 result.clear()
                 if coal.collide(
-                    obj.geometry,
-                    coal.Transform3s(T_a.rotation, T_a.translation),
-                    other.geometry,
-                    coal.Transform3s(
-                        scene_model.geom_data.oMg[j].rotation,
-                        scene_model.geom_data.oMg[j].translation,
-                    ),
-                    request,
-                    result,
+                    obj.geometry, T, scene.geometries[j], scene.transforms[j], request, result
                 ):
-                    out.append(WiperCollision(part, owner))
+                    out.append(WiperCollision(part, scene.owners[j]))
+                    if first:
+                        return out
         return out
