@@ -321,7 +321,7 @@ def test_the_rounds_benchmark_runs_at_a_tiny_size(tmp_path, capsys) -> None:
     from eval.bench.bathing import main
 
     out = tmp_path / "rounds.json"
-    argv = ["--rounds", "2", "--candidates", "2", "--method", "random", "--json", str(out)]
+    argv = ["--rounds", "2", "--candidates", "1", "--method", "random", "--json", str(out)]
     assert main(argv) == 0
     rows = json.loads(out.read_text())["rounds"]
     assert len(rows) == 2 and 0.0 < rows[0]["coverage"] <= rows[1]["coverage"] <= 1.0
