@@ -22,6 +22,9 @@ from toolkit.bathing import (
 )
 from toolkit.human_arm import GRASP_HUMAN_FRAME
 
+# one worker builds the module's fixtures (the wiper, its reach, strokes and next poses), once
+pytestmark = pytest.mark.xdist_group("bathing")
+
 
 @pytest.fixture(scope="module")
 def task():

@@ -24,6 +24,9 @@ from eval.experiments.trial_pool import LocalTrialPool, RayTrialPool, make_trial
 from eval.experiments.trials import PLANNER_LABELS, digest, system_of
 from toolkit import ArgumentError, UnknownNameError
 
+# one worker builds the experiments' runs and the Ray instance, once (module-scoped fixtures
+# are built in every pytest-xdist worker that runs a test of the module)
+pytestmark = pytest.mark.xdist_group("experiments")
 SCENES = ("supine", "seated")
 OWN_SCENE = Path(__file__).resolve().parents[1] / "urdf" / "scenes" / "seated.toml"
 # compare on one scene: its seated OMPL plan of seed 1 executes for 46 s of simulated time (8 s)

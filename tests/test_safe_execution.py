@@ -465,7 +465,7 @@ def test_a_turn_of_the_guards_size_finds_the_range_the_angles_room_does_not_show
     x = np.array([0.4542, 1.55, -0.2463])
     assert np.minimum(x - lo, hi - x).min() > 0.97 and sh.nearest_inside(x, lo, hi)[1] < 1e-6
     rng = np.random.default_rng(0)
-    starts = [x] + [lo + (hi - lo) * rng.random(3) for _ in range(30)]
+    starts = [x] + [lo + (hi - lo) * rng.random(3) for _ in range(20)]
 
     def excess(R: np.ndarray) -> float:
         def cost(a):

@@ -20,6 +20,9 @@ from eval.viewer import page as view
 from toolkit import JOINT_NAMES, export_urdf
 from toolkit.model import GRIPPER_CLEARANCE_M
 
+# one worker builds the module's fixtures (the page and its screenshots), once
+pytestmark = pytest.mark.xdist_group("viewer")
+
 CHROMIUM_FLAGS = (
     "--headless=new",
     "--no-sandbox",
