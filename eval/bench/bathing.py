@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections import Counter
 
 import numpy as np
 
@@ -72,6 +73,7 @@ def main(argv: list[str] | None = None) -> int:
             "wiped": int(plan.wiped.sum()),
             "coverage": float(1.0 - remaining.mean()),
             "plan_s": plan_s,
+            "left_out": dict(Counter(reason for _, reason in plan.left_out)),
         }
         line = (
             f"{k:>5} {reach.count:>5} {len(plan.strokes):>7} {row['wiped']:>5} "
@@ -89,6 +91,8 @@ def main(argv: list[str] | None = None) -> int:
             x = nxt.best.state
         rows.append(row)
         print(line, flush=True)
+        if row["left_out"]:
+            print(f"{'':>5} left out: " + "; ".join(f"{n} {r}" for r, n in row["left_out"].items()))
         if row["coverage"] >= args.coverage:
             break
     if args.json:

@@ -16,8 +16,8 @@ import numpy as np
 from toolkit.bathing import WiperModel
 from toolkit.bathing.wiper import SceneAt
 
-WIDEN_RAD = 1.5  # the sampled box: the ends' box widened by this on every joint [rad]
-MAX_SAMPLES = 600  # samples before a move counts as not found
+WIDEN_RAD = 3.0  # the sampled box: the ends' box widened by this on every joint [rad]
+MAX_SAMPLES = 2000  # samples before a move counts as not found
 SHORTCUTS = 40  # random shortcut attempts on a found move
 
 

@@ -6,8 +6,9 @@ lie on a line along the limb; the reachable ones still to wipe, in runs of neigh
 are a **stroke**: the pad's face slides along that line, its z axis into the skin, its length
 across the limb, along it, or turned as the reach found each target (the first that works), at
 most `STEP_M` between waypoints; a run that does not work is halved, down to one target. Each
-stroke starts at an approach pose `STANDOFF_M` out along the normal and ends at the same
-retreat. Between strokes, and from and back to the rest, the wiper makes free moves
+stroke starts with an approach from `STANDOFF_M` out along the normal and ends with the same
+retreat, at most `STEP_M` per waypoint too; its IK starts from the reach's pose on its first
+target. Between strokes, and from and back to the rest, the wiper makes free moves
 (`planners.bathing.transfer`), at most `JOINT_STEP_RAD` per waypoint. Every waypoint is
 checked: the pad on the skin only at a stroke's waypoints, nothing else touching anything
 (`toolkit.bathing.WiperModel.collisions`). A stroke that cannot be solved or joined is left
@@ -120,8 +121,9 @@ def _stroke(
     whose waypoints are all solved and free."""
     ends = points_m[[0, -1]]
     line = ends[0] + np.linspace(0.0, 1.0, _steps(ends) + 1)[:, None] * (ends[1] - ends[0])
-    pads = np.vstack([line[:1] + STANDOFF_M * normal, line, line[-1:] + STANDOFF_M * normal])
-    contact = np.r_[False, np.ones(len(line), bool), False]
+    out = np.linspace(0.0, STANDOFF_M, int(np.ceil(STANDOFF_M / STEP_M)) + 1)[1:, None] * normal
+    pads = np.vstack([line[0] + out[::-1], line, line[-1] + out])  # approach, stroke, retreat
+    contact = np.r_[np.zeros(len(out), bool), np.ones(len(line), bool), np.zeros(len(out), bool)]
     across = np.cross(normal, axis)
     why = "no IK along the stroke"
     for direction in (across, -across, axis, -axis, *rolls):
@@ -183,7 +185,8 @@ def plan_wiping(
         line = queue.pop(0)
         axis = axes[targets.links[line[0]]]
         rolls = [wiper.pad_pose(reach.q[i]).rotation[:, 0] for i in line]
-        made = _stroke(wiper, scene, positions[line], normals[line[0]], axis, path[-1], rolls)
+        seed = reach.q[line[0]]  # a free pose on its first target: the stroke's branch
+        made = _stroke(wiper, scene, positions[line], normals[line[0]], axis, seed, rolls)
         if isinstance(made, str):
             if len(line) > 1:  # shorter strokes, down to one target each (the reach's own pose)
                 half = len(line) // 2
