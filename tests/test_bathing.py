@@ -88,6 +88,8 @@ def test_the_task_file_is_read_strictly(tmp_path, task) -> None:
         assert key in str(e.value)
     with pytest.raises(SceneError, match="no built-in bathing task"):
         load_bathing_task("prone")
+    seated = load_bathing_task("seated")
+    assert seated.scene == "seated" and seated.targets == task.targets
 
 
 def test_targets_lie_on_the_skin_at_their_spacing(supine, task, targets) -> None:
