@@ -333,3 +333,41 @@ def test_the_rounds_benchmark_runs_at_a_tiny_size(tmp_path, capsys) -> None:
     assert rows[0]["next_exposes"] >= 0 and "round" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         main(["--rounds", "0"])
+
+
+def test_the_wiper_at_rest_is_held_by_its_capsule_obstacles(wiper, supine, reach) -> None:
+    """Every point of every wiper part (mesh vertices, box corners; placed by Pinocchio) lies in
+    its capsule as the scene stores it (pose and radius); the holder's system on that scene is
+    valid at its rest, and invalid with the wiper's pad on the skin (the pad's capsule there)."""
+    from toolkit import CoupledSystem
+    from toolkit.bathing import scene_with_wiper, wiper_obstacles
+
+    obstacles = {o.name: o for o in wiper_obstacles(wiper)}
+    pin.updateGeometryPlacements(
+        wiper.model, wiper.data, wiper.geometry, wiper.geometry_data, wiper.rest
+    )
+    for i, obj in enumerate(wiper.geometry.geometryObjects):
+        g = obj.geometry
+        if isinstance(g, coal.Box):
+            pts = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).T.reshape(-1, 3) * g.halfSide
+        elif isinstance(g, coal.Cylinder):
+            a = np.linspace(0, 2 * np.pi, 90)
+            rim = np.stack([g.radius * np.cos(a), g.radius * np.sin(a), 0 * a], 1)
+            lift = np.array([0.0, 0.0, g.halfLength])
+            pts = np.vstack([rim + lift, rim - lift])
+        else:
+            pts = np.asarray(g.vertices())
+        M = wiper.geometry_data.oMg[i]
+        world = pts @ M.rotation.T + M.translation
+        o = obstacles["wiper_" + wiper.parts[i]]
+        R = pin.rpy.rpyToMatrix(*o.pose.rpy_rad)
+        c, axis = np.array(o.pose.xyz_m), R[:, 2]
+        t = np.clip((world - c) @ axis, -0.5 * o.length_m, 0.5 * o.length_m)
+        d = np.linalg.norm(world - (c + t[:, None] * axis), axis=1)
+        assert d.max() <= o.radius_m + 1e-9, wiper.parts[i]
+    holder = CoupledSystem(scene_with_wiper(supine.scene, wiper))
+    assert holder.validity.is_valid(holder.rest_state())
+    on_skin = reach.q[int(np.flatnonzero(reach.reachable)[0])]
+    touching = CoupledSystem(scene_with_wiper(supine.scene, wiper, on_skin))
+    verdict = touching.validity.is_valid(touching.rest_state())
+    assert not verdict and "wiper_" in verdict.detail

@@ -6,6 +6,7 @@ skin targets' layout and the pad's force band; `skin_targets` lays the targets o
 `reach_targets` says which targets it can wipe with the arm at one pose.
 """
 
+from toolkit.bathing.obstacles import scene_with_wiper, wiper_obstacles
 from toolkit.bathing.reach import ROLLS, Reach, reach_targets
 from toolkit.bathing.targets import REGIONS, SkinTargets, skin_targets, targets_in_world
 from toolkit.bathing.task import (
@@ -34,7 +35,9 @@ __all__ = [
     "WiperSpec",
     "load_bathing_task",
     "reach_targets",
+    "scene_with_wiper",
     "skin_targets",
     "targets_in_world",
+    "wiper_obstacles",
     "wiper_urdf",
 ]
