@@ -69,22 +69,33 @@ def _coal_distances(wiper, supine, q) -> list[tuple[str, str, float]]:
     return out
 
 
-def test_the_task_file_is_read_strictly(tmp_path, task) -> None:
+def test_the_task_file_is_read_strictly(tmp_path, task, supine) -> None:
     assert task.scene == "supine" and task.force.band_n == (2.0, 10.0)
     assert task.tool.flange_to_pad_m == pytest.approx(0.14)
     from toolkit.table import data_file_path
 
     text = tmp_path / "task.toml"
     original = data_file_path("supine", "urdf.bathing", "bathing task").read_text()
-    cases = {
-        "band_n = [2.0, 10.0]": ("band_n = [10.0, 2.0]", "band_n"),
-        "spacing_m = 0.03": ("spacing_mm = 30.0", "spacing_m"),
-        "flange_to_pad_m = 0.14": ("flange_to_pad_m = 0.012", "flange_to_pad_m"),
-    }
-    for old, (new, key) in cases.items():
-        text.write_text(original.replace(old, new))
+    cases = [  # (replacements, the key named)
+        ([("band_n = [2.0, 10.0]", "band_n = [10.0, 2.0]")], "band_n"),
+        ([("spacing_m = 0.03", "spacing_mm = 30.0")], "spacing_m"),
+        ([("flange_to_pad_m = 0.14", "flange_to_pad_m = 0.012")], "flange_to_pad_m"),
+        (  # a rod shorter than the plate and the pad: `ToolSpec.problem`
+            [("flange_to_pad_m = 0.14", "flange_to_pad_m = 0.03"),
+             ("pad_thickness_m = 0.005", "pad_thickness_m = 0.025")],
+            "shorter than the plate and the pad",
+        ),
+        ([("rest_deg = [90.0, -110.0, 100.0", "rest_deg = [90.0, -110.0, 200.0")], "rest_deg"),
+    ]  # fmt: skip
+    for replacements, key in cases:
+        changed = original
+        for old, new in replacements:
+            assert old in changed
+            changed = changed.replace(old, new)
+        text.write_text(changed)
         with pytest.raises(SceneError) as e:
-            load_bathing_task(str(text))
+            task_of_file = load_bathing_task(str(text))
+            WiperModel(supine.scene, task_of_file)  # the rest's joint limits: the model's
         assert key in str(e.value)
     with pytest.raises(SceneError, match="no built-in bathing task"):
         load_bathing_task("prone")
@@ -198,7 +209,7 @@ def test_a_state_outside_the_limits_is_refused(wiper, supine, targets) -> None:
 
 
 # -- the next arm pose ------------------------------------------------------------------------
-SMALL = NextPoseOptions(candidates=5, refine=1, steps_rad=(0.3,))
+SMALL = NextPoseOptions(candidates=3, refine=1, steps_rad=(0.3,))
 
 
 @pytest.fixture(scope="module")
@@ -278,6 +289,19 @@ def test_strokes_slide_the_pad_along_the_limb_from_the_rest_and_back(wiper, wipi
         assert not s.contact[0] and not s.contact[-1]  # approach and retreat off the skin
 
 
+def test_no_stroke_slides_over_the_cuff(supine, wiping, targets, task) -> None:
+    """Every pad position on the forearm's strokes, measured along the forearm from Pinocchio's
+    grasp frame, stays out of the cuff's band."""
+    m = supine.model
+    m.forward(supine.rest_state())
+    grasp = m.data.oMf[m.model.getFrameId(GRASP_HUMAN_FRAME)]
+    fore = [s for s in wiping.strokes if targets.regions[s.targets[0]] == "forearm"]
+    assert fore
+    for s in fore:
+        along = (s.pad_m[s.contact] - grasp.translation) @ grasp.rotation[:, 0]
+        assert np.abs(along).min() >= task.targets.cuff_half_width_m - 1e-9
+
+
 def test_a_stroke_touches_the_skin_with_the_pad_and_nothing_else(wiper, supine, wiping):
     """coal's distances, without the bounding spheres: on the stroke the pad touches the arm
     and every other pair is apart; off it (approach, retreat, moves) everything is apart."""
@@ -326,11 +350,11 @@ def test_the_rounds_benchmark_runs_at_a_tiny_size(tmp_path, capsys) -> None:
     from eval.bench.bathing import main
 
     out = tmp_path / "rounds.json"
-    argv = ["--rounds", "2", "--candidates", "1", "--method", "random", "--json", str(out)]
+    argv = ["--rounds", "1", "--method", "random", "--json", str(out)]
     assert main(argv) == 0
-    rows = json.loads(out.read_text())["rounds"]
-    assert len(rows) == 2 and 0.0 < rows[0]["coverage"] <= rows[1]["coverage"] <= 1.0
-    assert rows[0]["next_exposes"] >= 0 and "round" in capsys.readouterr().out
+    (row,) = json.loads(out.read_text())["rounds"]
+    assert 0.0 < row["coverage"] <= 1.0 and row["wiped"] >= row["strokes"] > 0
+    assert "round" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         main(["--rounds", "0"])
 

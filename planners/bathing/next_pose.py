@@ -51,8 +51,10 @@ class NextPoseOptions:
             raise ArgumentError("candidates", "must be at least 1")
         if not 0.0 <= self.closeness_weight <= 1.0:
             raise ArgumentError("closeness_weight", "must lie in [0, 1]")
-        if self.refine < 0 or any(not s > 0.0 for s in self.steps_rad):
-            raise ArgumentError("steps_rad", "expected refine >= 0 and positive steps")
+        if self.refine < 0:
+            raise ArgumentError("refine", "must be at least 0")
+        if not self.steps_rad or any(not s > 0.0 for s in self.steps_rad):
+            raise ArgumentError("steps_rad", "expected positive steps")
 
 
 @dataclass(frozen=True)
@@ -147,6 +149,7 @@ _RANKS = {
 def _climb(system, start: ScoredPose, score, rank, steps_rad) -> list[ScoredPose]:
     """Coordinate ascent on the arm's joints from ``start`` by ``rank``: every pose scored."""
     m, projector = system.model, system.projector("analytic")
+    clearance = system.scene.tolerances.goal_clearance_m
     best, seen = start, []
     for step in steps_rad:
         improved = True
@@ -163,8 +166,8 @@ def _climb(system, start: ScoredPose, score, rank, steps_rad) -> list[ScoredPose
                     if q_R is None:
                         continue
                     x = np.concatenate([q_R, q_H])
-                    if not system.validity.is_valid(x):
-                        continue
+                    if m.human_clearance(x) < clearance or not system.validity.is_valid(x):
+                        continue  # as `sample_goal` draws them: clear of the body and the bed
                     cand = score(x)
                     seen.append(cand)
                     if rank(cand) < rank(best):

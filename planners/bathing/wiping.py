@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planners.bathing.transfer import free_move
+from toolkit import ArgumentError
 from toolkit.bathing import Reach, SkinTargets, WiperModel, targets_in_world
 from toolkit.bathing.wiper import SceneAt
 from toolkit.model import CoupledModel
@@ -59,6 +60,7 @@ class WipingPlan:
         strokes: The strokes, in the order wiped.
         wiped: Per target, whether a stroke's pad passes within the wiping radius of it (N,).
         left_out: Targets that were reachable but whose stroke was left out, with the reason.
+        reason: ``""``, or why no motion at all was planned (the wiper's rest collides).
     """
 
     path: np.ndarray
@@ -66,6 +68,7 @@ class WipingPlan:
     strokes: tuple[Stroke, ...]
     wiped: np.ndarray
     left_out: tuple[tuple[int, str], ...]
+    reason: str = ""
 
 
 def _runs(indices: list[int], rings: np.ndarray) -> list[list[int]]:
@@ -86,8 +89,10 @@ def _stroke_lines(targets: SkinTargets, todo: np.ndarray) -> list[list[int]]:
     lines = []
     for link in dict.fromkeys(targets.links):
         on = np.array([name == link for name in targets.links])
-        zs = np.unique(np.round(local[on, 2], 9))
-        rings = np.searchsorted(zs, np.round(local[:, 2], 9))
+        # rings numbered by their place along the segment, so that the two either side of the
+        # cuff's band (left out) are not neighbours: a stroke never slides over the cuff
+        z0 = local[on, 2].max()
+        rings = np.rint((z0 - local[:, 2]) / targets.spacing_m).astype(int)
         for t in np.unique(theta[on]):
             idx = np.flatnonzero(on & todo & (theta == t))
             idx = idx[np.argsort(rings[idx])]
@@ -168,14 +173,25 @@ def plan_wiping(
     """The wiper's strokes over the targets still to wipe (``remaining``, (N,) bool) that it
     reaches (``reach``, at the holder-and-arm state ``x``), from its rest and back; ``rng``
     draws the free moves' searches (`planners.bathing.transfer`)."""
+    n = len(targets)
+    remaining = np.asarray(remaining)
+    if remaining.shape != (n,) or remaining.dtype != bool:
+        raise ArgumentError("remaining", f"expected ({n},) booleans")
+    if reach.reachable.shape != (n,):
+        raise ArgumentError("reach", f"a reach over {len(reach.reachable)} targets, not {n}")
     scene = wiper.scene_at(model, x)
     positions, normals = targets_in_world(model, x, targets)
+    rest = wiper.rest.copy()
+    hit = wiper.collisions(rest, scene, first=True, skin=False)
+    if hit:
+        why = f"the wiper's rest collides: {hit[0].part} / {hit[0].other}"
+        none = np.zeros(n, dtype=bool)
+        return WipingPlan(rest[None], np.zeros(1, bool), (), none, (), why)
     axes = {  # each segment's direction in the world (its link's z axis; forward kinematics at x)
         link: model.data.oMf[model.model.getFrameId(link)].rotation[:, 2].copy()
         for link in set(targets.links)
     }
-    todo = np.asarray(remaining, bool) & reach.reachable
-    rest = wiper.rest.copy()
+    todo = remaining & reach.reachable
     path, contact = [rest], [False]
     strokes: list[Stroke] = []
     left_out: list[tuple[int, str]] = []

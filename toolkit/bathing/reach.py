@@ -15,6 +15,7 @@ import numpy as np
 
 from toolkit.bathing.targets import SkinTargets, targets_in_world
 from toolkit.bathing.wiper import WiperModel
+from toolkit.errors import ArgumentError
 from toolkit.model import CoupledModel
 
 ROLLS = 8  # rolls of the pad about the skin's normal tried per target
@@ -56,10 +57,13 @@ def reach_targets(
 
     Raises:
         StateError: ``x`` is not 10 finite numbers inside the limits.
+        ArgumentError: ``only`` is not (N,) booleans.
     """
     positions, normals = targets_in_world(model, x, targets)
     n = len(targets)
-    ask = np.ones(n, dtype=bool) if only is None else np.asarray(only, dtype=bool)
+    ask = np.ones(n, dtype=bool) if only is None else np.asarray(only)
+    if ask.shape != (n,) or ask.dtype != bool:
+        raise ArgumentError("only", f"expected ({n},) booleans")
     reachable = np.zeros(n, dtype=bool)
     q = np.full((n, 6), np.nan)
     reasons = [""] * n

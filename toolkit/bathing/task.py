@@ -58,8 +58,8 @@ class TargetSpec:
     Attributes:
         spacing_m: Between neighbouring rings along a segment and between neighbouring points
             of a ring [m].
-        wiped_within_m: A target is wiped when the pad's centre passes this near it, in contact
-            with a force in the band [m].
+        wiped_within_m: A target is wiped when the pad's centre passes this near it in contact
+            (in a plan; executed, the force will have to be in the band) [m].
         cuff_half_width_m: The band under the holder's cuff, this far either side of the grasp
             point along the forearm, is not wiped [m].
     """

@@ -6,10 +6,10 @@ and joints named ``wiper_...``): the robot's own collision meshes, a rod from th
 plate, the plate and the pad. The ``wiper_pad`` frame sits on the pad's face, its z axis out of
 the face (into the skin when wiping). `WiperModel.poses_on` solves the wiper for the pad on a
 skin target, its face on the skin and its z axis along the inward normal, over rolls about the
-normal; `WiperModel.collisions` checks a wiper state against the scene at a state of the
-holder and the arm: the wiper's links, rod and plate against everything (the scene's obstacles,
-the holder robot and its gripper, the arm), the pad against everything but the arm's skin,
-where it is meant to be.
+normal; `WiperModel.collisions` checks a wiper state against itself (its parts two joints or
+more apart) and against the scene at a state of the holder and the arm: the wiper's links, rod
+and plate against everything (the scene's obstacles, the holder robot and its gripper, the
+arm), the pad against everything but the arm's skin, where it is meant to be.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ import numpy as np
 import pinocchio as pin
 
 from toolkit.bathing.task import BathingTask
+from toolkit.errors import SceneError
 from toolkit.human_arm import origin_xml
 from toolkit.model import ROBOT_TOOL_FRAME, CoupledModel, robot_resources
 from toolkit.robot_ik import RobotIK
@@ -31,7 +32,6 @@ from toolkit.scene import Scene
 PREFIX = "wiper_"
 PAD_FRAME = "wiper_pad"
 ROD_RADIUS_M = 0.01  # the rod from the flange to the plate [m]
-TOUCH_M = 1e-3  # the pad on the skin: the skin within this of the pad's face [m]
 
 
 @dataclass(frozen=True)
@@ -166,10 +166,21 @@ class WiperModel:
             self.model.frames[o.parentFrame].name.removeprefix(PREFIX)
             for o in self.geometry.geometryObjects
         ]
+        joints = [o.parentJoint for o in self.geometry.geometryObjects]
+        # its own parts that can meet: two joints apart or more along the chain (a link and the
+        # next one share a joint's axis and always touch there)
+        self.self_pairs = [
+            (a, b)
+            for a in range(len(joints))
+            for b in range(a + 1, len(joints))
+            if abs(joints[a] - joints[b]) >= 2
+        ]
         self.frame_pad = self.model.getFrameId(PAD_FRAME)
         self.lower = self.model.lowerPositionLimit.copy()
         self.upper = self.model.upperPositionLimit.copy()
         self.rest = np.array(task.wiper.rest_rad)
+        if np.any(self.rest < self.lower) or np.any(self.rest > self.upper):
+            raise SceneError("outside the robot's joint limits", key="wiper.rest_deg")
         q0 = np.zeros(self.model.nq)
         pin.framesForwardKinematics(self.model, self.data, q0)
         T_world_base = self.data.oMf[self.model.getFrameId(PREFIX + "base_link")].homogeneous
@@ -218,17 +229,17 @@ class WiperModel:
         m.forward(x)
         pin.updateGeometryPlacements(m.model, m.data, m.geom_model, m.geom_data, m.q_from_x(x))
         objects = m.geom_model.geometryObjects
-        transforms = [
-            coal.Transform3s(m.geom_data.oMg[j].rotation, m.geom_data.oMg[j].translation)
-            for j in range(len(objects))
-        ]
+        # the wiper's own capsules, where the scene carries them for the holder's plans
+        # (`toolkit.bathing.scene_with_wiper`), are not obstacles of the wiper
+        keep = [j for j in range(len(objects)) if not m.owners[j].startswith(PREFIX)]
+        placed = [m.geom_data.oMg[j] for j in keep]
         return SceneAt(
-            geometries=[o.geometry for o in objects],
-            transforms=transforms,
-            owners=[m.owners[j] for j in range(len(objects))],
-            centres_m=np.array([_centre(o, m.geom_data.oMg[j]) for j, o in enumerate(objects)]),
-            radii_m=np.array([o.geometry.aabb_radius for o in objects]),
-            skin=np.array([m.owners[j].startswith("human_") for j in range(len(objects))]),
+            geometries=[objects[j].geometry for j in keep],
+            transforms=[coal.Transform3s(M.rotation, M.translation) for M in placed],
+            owners=[m.owners[j] for j in keep],
+            centres_m=np.array([_centre(objects[j], M) for j, M in zip(keep, placed, strict=True)]),
+            radii_m=np.array([objects[j].geometry.aabb_radius for j in keep]),
+            skin=np.array([m.owners[j].startswith("human_") for j in keep]),
         )
 
     def collisions(
@@ -244,6 +255,24 @@ class WiperModel:
         out = []
         request, result = coal.CollisionRequest(), coal.CollisionResult()
         objects = self.geometry.geometryObjects
+        centres = [_centre(o, self.geometry_data.oMg[i]) for i, o in enumerate(objects)]
+        for a, b in self.self_pairs:  # the wiper folded into itself
+            reach = objects[a].geometry.aabb_radius + objects[b].geometry.aabb_radius
+            if np.linalg.norm(centres[a] - centres[b]) > reach:
+                continue  # their bounding spheres apart
+            Ta, Tb = self.geometry_data.oMg[a], self.geometry_data.oMg[b]
+            result.clear()
+            if coal.collide(
+                objects[a].geometry,
+                coal.Transform3s(Ta.rotation, Ta.translation),
+                objects[b].geometry,
+                coal.Transform3s(Tb.rotation, Tb.translation),
+                request,
+                result,
+            ):
+                out.append(WiperCollision(self.parts[a], PREFIX + self.parts[b]))
+                if first:
+                    return out
         for i in reversed(range(len(objects))):  # the tool's parts last in the model
             obj = objects[i]
             part = self.parts[i]
