@@ -27,7 +27,7 @@ EXACT_RAD = 2e-5  # the continuation stops once the orientation is reproduced th
 _REFINE_ITERATIONS = 4
 _FALLBACK_STARTS = 8  # bounded solves tried again from the unbounded reading's equivalents
 # the directions `ShoulderAngles.range_error_within` turns along: the axes and the diagonals
-# (an outward normal is at most 35 degrees from one of them)
+# (every direction is within 36.2 degrees of one of them)
 PROBE_DIRECTIONS = np.vstack(
     [np.vstack([np.eye(3), -np.eye(3)])]
     + [np.array(d, dtype=float) / np.sqrt(3.0) for d in itertools.product((-1, 1), repeat=3)]
@@ -124,9 +124,12 @@ class ShoulderAngles:
     ) -> float:
         """The largest rotation past the bounds [rad] of the orientations ``radius_rad`` [rad]
         from that of ``angles_rad``, turned about 14 directions (the body axes and diagonals):
-        above 0 where a rotation that small can take the shoulder out of its range. The angles'
-        room says nothing of this near the singularity (a tiny rotation there can need angles
-        far out along the singular direction); about 3 ms per direction."""
+        above 0 where a turn that small, about one of them, takes the shoulder out of its range.
+        The directions sample the turns of that size rather than cover them: every direction is
+        within 36.2 degrees of a probe, so a boundary is found at least cos(36.2 deg) = 0.81 of
+        ``radius_rad`` away. The angles' room says nothing of this near the singularity (a tiny
+        rotation there can need angles far out along the singular direction); about 3 ms per
+        direction."""
         lo, hi = np.asarray(lower_rad, float), np.asarray(upper_rad, float)
         angles = np.asarray(angles_rad, dtype=float)
         R = self.rotation(angles)
