@@ -127,9 +127,9 @@ class ShoulderAngles:
         above 0 where a turn that small, about one of them, takes the shoulder out of its range.
         The directions sample the turns of that size rather than cover them: every direction is
         within 36.2 degrees of a probe, so a boundary nearer than cos(36.2 deg) = 0.81 of
-        ``radius_rad`` in any direction is found (farther ones may be). The angles' room says nothing of this near the singularity (a tiny
-        rotation there can need angles far out along the singular direction); about 3 ms per
-        direction."""
+        ``radius_rad`` in any direction is found (farther ones may be). The angles' room says
+        nothing of this near the singularity (a tiny rotation there can need angles far out
+        along the singular direction); about 3 ms per direction."""
         lo, hi = np.asarray(lower_rad, float), np.asarray(upper_rad, float)
         angles = np.asarray(angles_rad, dtype=float)
         R = self.rotation(angles)
