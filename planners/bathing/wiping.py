@@ -24,7 +24,7 @@ import numpy as np
 from planners.bathing.transfer import free_move
 from toolkit import ArgumentError
 from toolkit.bathing import Reach, SkinTargets, WiperModel, targets_in_world
-from toolkit.bathing.wiper import SceneAt
+from toolkit.bathing.wiper import SceneAt, pad_frame
 from toolkit.model import CoupledModel
 
 STEP_M = 0.01  # the pad's largest move between a stroke's waypoints [m]
@@ -100,17 +100,6 @@ def _stroke_lines(targets: SkinTargets, todo: np.ndarray) -> list[list[int]]:
     return lines
 
 
-def _pad_pose(point_m: np.ndarray, normal: np.ndarray, along: np.ndarray) -> np.ndarray:
-    """4x4 pose of the pad's face on ``point_m``: z along ``-normal``, x along ``along``."""
-    z = -normal / np.linalg.norm(normal)
-    x = along - (along @ z) * z
-    x /= np.linalg.norm(x)
-    T = np.eye(4)
-    T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
-    T[:3, 3] = point_m
-    return T
-
-
 def _stroke(
     wiper: WiperModel,
     scene: SceneAt,
@@ -134,7 +123,7 @@ def _stroke(
     for direction in (across, -across, axis, -axis, *rolls):
         q, prev = [], seed
         for p in pads:
-            sol = wiper.ik.nearest(_pad_pose(p, normal, direction), prev)
+            sol = wiper.ik.nearest(pad_frame(p, normal, direction), prev)
             if sol is None or (q and sol.distance_rad > MAX_STROKE_JUMP_RAD):
                 break
             q.append(sol.q)

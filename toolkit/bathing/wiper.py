@@ -143,6 +143,19 @@ def wiper_urdf(scene: Scene, task: BathingTask) -> str:
     return "\n".join(parts)
 
 
+def pad_frame(point_m: np.ndarray, normal: np.ndarray, along: np.ndarray) -> np.ndarray:
+    """4x4 world pose of the pad's face on ``point_m`` [m]: its z axis along ``-normal`` (the
+    skin's outward normal), its x axis along ``along`` (made normal to z)."""
+    z = -np.asarray(normal, dtype=float)
+    z /= np.linalg.norm(z)
+    x = np.asarray(along, dtype=float) - (along @ z) * z
+    x /= np.linalg.norm(x)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    T[:3, 3] = point_m
+    return T
+
+
 class WiperModel:
     """The wiper of ``task`` in ``scene``: kinematics, IK for pad poses, collisions.
 
@@ -209,11 +222,8 @@ class WiperModel:
         found = []
         for k in range(rolls):
             a = 2.0 * math.pi * k / rolls
-            x = math.cos(a) * x0 + math.sin(a) * np.cross(z, x0)
-            T = np.eye(4)
-            T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
-            T[:3, 3] = point_m
-            sol = self.ik.nearest(T, seed)
+            along = math.cos(a) * x0 + math.sin(a) * np.cross(z, x0)
+            sol = self.ik.nearest(pad_frame(point_m, normal, along), seed)
             if sol is not None:
                 found.append((sol.distance_rad, sol.q))
         found.sort(key=lambda f: f[0])
