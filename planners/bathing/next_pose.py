@@ -115,9 +115,7 @@ def choose_next_pose(
     if method not in METHODS:
         raise ArgumentError("method", f"unknown {method!r}; one of {', '.join(METHODS)}")
     options = options or NextPoseOptions()
-    remaining = np.asarray(remaining)
-    if remaining.shape != (len(targets),) or remaining.dtype != bool:
-        raise ArgumentError("remaining", f"expected ({len(targets)},) booleans")
+    remaining = targets.mask(remaining, "remaining")
     x_now = system.model.check_state(x_now, "x_now")
     left = max(int(remaining.sum()), 1)
     w = options.closeness_weight

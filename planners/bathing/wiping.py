@@ -163,9 +163,7 @@ def plan_wiping(
     reaches (``reach``, at the holder-and-arm state ``x``), from its rest and back; ``rng``
     draws the free moves' searches (`planners.bathing.transfer`)."""
     n = len(targets)
-    remaining = np.asarray(remaining)
-    if remaining.shape != (n,) or remaining.dtype != bool:
-        raise ArgumentError("remaining", f"expected ({n},) booleans")
+    remaining = targets.mask(remaining, "remaining")
     if reach.reachable.shape != (n,):
         raise ArgumentError("reach", f"a reach over {len(reach.reachable)} targets, not {n}")
     scene = wiper.scene_at(model, x)

@@ -15,7 +15,6 @@ import numpy as np
 
 from toolkit.bathing.targets import SkinTargets, targets_in_world
 from toolkit.bathing.wiper import WiperModel
-from toolkit.errors import ArgumentError
 from toolkit.model import CoupledModel
 
 ROLLS = 8  # rolls of the pad about the skin's normal tried per target
@@ -61,9 +60,7 @@ def reach_targets(
     """
     positions, normals = targets_in_world(model, x, targets)
     n = len(targets)
-    ask = np.ones(n, dtype=bool) if only is None else np.asarray(only)
-    if ask.shape != (n,) or ask.dtype != bool:
-        raise ArgumentError("only", f"expected ({n},) booleans")
+    ask = np.ones(n, dtype=bool) if only is None else targets.mask(only, "only")
     reachable = np.zeros(n, dtype=bool)
     q = np.full((n, 6), np.nan)
     reasons = [""] * n

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from toolkit.bathing.task import TargetSpec
+from toolkit.errors import ArgumentError
 from toolkit.human_arm import HUMAN_FOREARM_LINK, arm_capsules
 from toolkit.model import CoupledModel
 from toolkit.scene import Scene
@@ -50,6 +51,17 @@ class SkinTargets:
     def count(self, region: str) -> int:
         """How many targets lie on ``region``."""
         return sum(r == region for r in self.regions)
+
+    def mask(self, values: object, argument: str) -> np.ndarray:
+        """``values`` as a mask over the targets ((N,) booleans).
+
+        Raises:
+            ArgumentError: anything else (named ``argument``).
+        """
+        mask = np.asarray(values)
+        if mask.shape != (len(self),) or mask.dtype != bool:
+            raise ArgumentError(argument, f"expected ({len(self)},) booleans")
+        return mask
 
 
 def _ring_offsets_m(length_m: float, spacing_m: float) -> np.ndarray:
