@@ -34,17 +34,9 @@ def sample_goal(
     m = system.model
     ref = start_state(system) if reference is None else reference
     projector = AnalyticProjector(m, system.constraint, system.ik)
-    clearance = system.scene.tolerances.goal_clearance_m
     for _ in range(MAX_GOAL_TRIES):
-        q_H = rng.uniform(m.x_lower[6:], m.x_upper[6:])
-        x = np.concatenate([ref[:6], q_H])
-        if m.human_clearance(x) < clearance:
-            continue
-        q_R = system.ik.same_branch(projector.transform_grasp_human_to_world(q_H), ref[:6])
-        if q_R is None:
-            continue
-        x = np.concatenate([q_R, q_H])
-        if system.validity.is_valid(x):
+        x = goal_for_arm(system, rng.uniform(m.x_lower[6:], m.x_upper[6:]), ref, projector)
+        if x is not None:
             return x
     if reference is not None:
         verdict = system.validity.is_valid(ref)
@@ -55,6 +47,27 @@ def sample_goal(
                 "start",
             )
     raise StateError(f"no valid goal found in {MAX_GOAL_TRIES} tries", "goal")
+
+
+def goal_for_arm(
+    system: CoupledSystem,
+    q_H: np.ndarray,
+    reference: np.ndarray,
+    projector: AnalyticProjector | None = None,
+) -> np.ndarray | None:
+    """The state holding the arm at ``q_H`` (4) [rad] with the robot on the IK branch of
+    ``reference`` (10), if it is a goal `sample_goal` would draw (the arm the goal clearance
+    from the body and the furniture, the state valid); else None."""
+    m = system.model
+    x = np.concatenate([reference[:6], q_H])
+    if m.human_clearance(x) < system.scene.tolerances.goal_clearance_m:
+        return None
+    projector = projector or AnalyticProjector(m, system.constraint, system.ik)
+    q_R = system.ik.same_branch(projector.transform_grasp_human_to_world(q_H), reference[:6])
+    if q_R is None:
+        return None
+    x = np.concatenate([q_R, q_H])
+    return x if system.validity.is_valid(x) else None
 
 
 ORIGINAL_MAX_TURN_RAD = math.pi / 2  # the original's bound on a robot joint's turn per half

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planners.goals import sample_goal
+from planners.goals import goal_for_arm, sample_goal
 from toolkit import CoupledSystem
 from toolkit.bathing import Reach, SkinTargets, WiperModel, reach_targets
 from toolkit.errors import ArgumentError
@@ -147,7 +147,6 @@ _RANKS = {
 def _climb(system, start: ScoredPose, score, rank, steps_rad) -> list[ScoredPose]:
     """Coordinate ascent on the arm's joints from ``start`` by ``rank``: every pose scored."""
     m, projector = system.model, system.projector("analytic")
-    clearance = system.scene.tolerances.goal_clearance_m
     best, seen = start, []
     for step in steps_rad:
         improved = True
@@ -159,13 +158,9 @@ def _climb(system, start: ScoredPose, score, rank, steps_rad) -> list[ScoredPose
                     q_H[j] += sign * step
                     if q_H[j] < m.x_lower[6 + j] or q_H[j] > m.x_upper[6 + j]:
                         continue
-                    T = projector.transform_grasp_human_to_world(q_H)
-                    q_R = system.ik.same_branch(T, best.state[:6])
-                    if q_R is None:
-                        continue
-                    x = np.concatenate([q_R, q_H])
-                    if m.human_clearance(x) < clearance or not system.validity.is_valid(x):
-                        continue  # as `sample_goal` draws them: clear of the body and the bed
+                    x = goal_for_arm(system, q_H, best.state, projector)
+                    if x is None:
+                        continue  # not a pose `sample_goal` would draw
                     cand = score(x)
                     seen.append(cand)
                     if rank(cand) < rank(best):
