@@ -255,51 +255,39 @@ class WiperModel:
     def collisions(
         self, q: np.ndarray, scene: SceneAt, first: bool = False, skin: bool = True
     ) -> list[WiperCollision]:
-        """What the wiper at ``q`` (6) collides with in ``scene`` (`scene_at`): every contact
-        but, with ``skin``, the pad's on the arm's skin (without, that one too: a move between
-        strokes); with ``first``, only the first found (the tool's parts are looked at first,
-        the links from the flange down)."""
+        """What the wiper at ``q`` (6) collides with in ``scene`` (`scene_at`) and in itself:
+        every contact but, with ``skin``, the pad's on the arm's skin (without, that one too: a
+        move between strokes); with ``first``, only the first found (the scene first, the tool's
+        parts before the links from the flange down, then the wiper's own pairs)."""
         pin.updateGeometryPlacements(
             self.model, self.data, self.geometry, self.geometry_data, np.asarray(q, dtype=float)
         )
         out = []
         request, result = coal.CollisionRequest(), coal.CollisionResult()
         objects = self.geometry.geometryObjects
+        placed = [coal.Transform3s(M.rotation, M.translation) for M in self.geometry_data.oMg]
         centres = [_centre(o, self.geometry_data.oMg[i]) for i, o in enumerate(objects)]
+        for i in reversed(range(len(objects))):  # the tool's parts last in the model
+            obj, part = objects[i], self.parts[i]
+            gap = np.linalg.norm(scene.centres_m - centres[i], axis=1)
+            near = gap <= scene.radii_m + obj.geometry.aabb_radius  # bounding spheres meet
+            if part == "pad_link" and skin:
+                near &= ~scene.skin  # the pad on the skin: where it is meant to be
+            for j in np.flatnonzero(near):
+                result.clear()
+                geometry, T = scene.geometries[j], scene.transforms[j]
+                if coal.collide(obj.geometry, placed[i], geometry, T, request, result):
+                    out.append(WiperCollision(part, scene.owners[j]))
+                    if first:
+                        return out
         for a, b in self.self_pairs:  # the wiper folded into itself
             reach = objects[a].geometry.aabb_radius + objects[b].geometry.aabb_radius
             if np.linalg.norm(centres[a] - centres[b]) > reach:
                 continue  # their bounding spheres apart
-            Ta, Tb = self.geometry_data.oMg[a], self.geometry_data.oMg[b]
             result.clear()
-            if coal.collide(
-                objects[a].geometry,
-                coal.Transform3s(Ta.rotation, Ta.translation),
-                objects[b].geometry,
-                coal.Transform3s(Tb.rotation, Tb.translation),
-                request,
-                result,
-            ):
+            ga, gb = objects[a].geometry, objects[b].geometry
+            if coal.collide(ga, placed[a], gb, placed[b], request, result):
                 out.append(WiperCollision(self.parts[a], PREFIX + self.parts[b]))
                 if first:
                     return out
-        for i in reversed(range(len(objects))):  # the tool's parts last in the model
-            obj = objects[i]
-            part = self.parts[i]
-            T_a = self.geometry_data.oMg[i]
-            gap = np.linalg.norm(scene.centres_m - _centre(obj, T_a), axis=1)
-            near = gap <= scene.radii_m + obj.geometry.aabb_radius  # bounding spheres meet
-            if part == "pad_link" and skin:
-                near &= ~scene.skin  # the pad on the skin: where it is meant to be
-            if not near.any():
-                continue
-            T = coal.Transform3s(T_a.rotation, T_a.translation)
-            for j in np.flatnonzero(near):
-                result.clear()
-                if coal.collide(
-                    obj.geometry, T, scene.geometries[j], scene.transforms[j], request, result
-                ):
-                    out.append(WiperCollision(part, scene.owners[j]))
-                    if first:
-                        return out
         return out
