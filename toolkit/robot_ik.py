@@ -96,10 +96,20 @@ class RobotIK:
         T_world_base = model.data.oMf[model.model.getFrameId("base_link")].homogeneous
         T_world_tool = model.data.oMf[model.frame_tool].homogeneous
         T_world_grasp = model.data.oMf[model.model.getFrameId(GRASP_ROBOT_FRAME)].homogeneous
-        self._T_base_world = np.linalg.inv(T_world_base)
-        self._T_grasp_tool = np.linalg.inv(T_world_grasp) @ T_world_tool
-        self.lower = model.x_lower[:6].copy()
-        self.upper = model.x_upper[:6].copy()
+        T_grasp_tool = np.linalg.inv(T_world_grasp) @ T_world_tool
+        self._set_frames(T_world_base, T_grasp_tool, model.x_lower[:6], model.x_upper[:6])
+
+    def _set_frames(
+        self,
+        T_world_base: np.ndarray,
+        T_grasp_tool: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+    ) -> None:
+        self._T_base_world = np.linalg.inv(np.asarray(T_world_base, dtype=float))
+        self._T_grasp_tool = np.asarray(T_grasp_tool, dtype=float)
+        self.lower = np.array(lower, dtype=float)
+        self.upper = np.array(upper, dtype=float)
 
     @classmethod
     def from_frames(
@@ -112,11 +122,8 @@ class RobotIK:
         """The IK of a UR5 whose ``base_link`` is at ``T_world_base`` (4x4), for the pose of a
         frame that ``tool0`` is at ``T_grasp_tool`` (4x4) from, within joint limits ``lower`` ..
         ``upper`` (6) [rad] (a second robot, not the scene's)."""
-        ik = cls.__new__(cls)
-        ik._T_base_world = np.linalg.inv(np.asarray(T_world_base, dtype=float))
-        ik._T_grasp_tool = np.asarray(T_grasp_tool, dtype=float)
-        ik.lower = np.array(lower, dtype=float)
-        ik.upper = np.array(upper, dtype=float)
+        ik = cls.__new__(cls)  # no scene model to read the frames from
+        ik._set_frames(T_world_base, T_grasp_tool, lower, upper)
         return ik
 
     def branches(self, T_world_grasp: np.ndarray) -> np.ndarray:
