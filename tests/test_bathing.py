@@ -82,10 +82,11 @@ def test_the_task_file_is_read_strictly(tmp_path, task, supine) -> None:
         ([("flange_to_pad_m = 0.14", "flange_to_pad_m = 0.012")], "flange_to_pad_m"),
         (  # a rod shorter than the plate and the pad: `ToolSpec.problem`
             [("flange_to_pad_m = 0.14", "flange_to_pad_m = 0.03"),
-             ("pad_thickness_m = 0.005", "pad_thickness_m = 0.025")],
+             ("pad_thickness_m = 0.02", "pad_thickness_m = 0.025")],
             "shorter than the plate and the pad",
         ),
         ([("rest_deg = [90.0, -110.0, 100.0", "rest_deg = [90.0, -110.0, 200.0")], "rest_deg"),
+        ([("clearance_m = 0.01", "clearance_m = -0.01")], "clearance_m"),
     ]  # fmt: skip
     for replacements, key in cases:
         changed = original

@@ -137,6 +137,21 @@ def obstacle_link(o: Obstacle) -> str:
     return f"obstacle_{o.name}"
 
 
+def rename_meshes(
+    robot: ET.Element, res: RobotResources, mesh_filename: Callable[[Path], str] | None
+) -> None:
+    """Rewrite the mesh filenames of ``robot`` (the parsed URDF of ``res``) in place: each one
+    becomes ``mesh_filename`` of its path on this machine (None leaves them as they are)."""
+    if mesh_filename is None:
+        return
+    for mesh in robot.iter("mesh"):
+        fn = mesh.get("filename", "")
+        for scheme, root in (("package://", res.package_dir), ("file://", Path("/"))):
+            if fn.startswith(scheme):
+                fn = str(root / fn[len(scheme) :])
+        mesh.set("filename", mesh_filename(res.urdf_path.parent / fn))  # relative: to the URDF
+
+
 def system_urdf(scene: Scene, mesh_filename: Callable[[Path], str] | None = None) -> str:
     """URDF text of the whole system: UR5 + gripper + arm + obstacles, in the scene's world frame.
 
@@ -159,13 +174,7 @@ def system_urdf(scene: Scene, mesh_filename: Callable[[Path], str] | None = None
             or el.tag not in ("link", "joint")
         ):
             robot.remove(el)
-    if mesh_filename is not None:
-        for mesh in robot.iter("mesh"):
-            fn = mesh.get("filename", "")
-            for scheme, root in (("package://", res.package_dir), ("file://", Path("/"))):
-                if fn.startswith(scheme):
-                    fn = str(root / fn[len(scheme) :])
-            mesh.set("filename", mesh_filename(res.urdf_path.parent / fn))  # relative: to the URDF
+    rename_meshes(robot, res, mesh_filename)
     robot_xml = [ET.tostring(el, encoding="unicode") for el in robot]
     g = scene.robot
     cyl_len = g.gripper_length_m - scene.human.forearm_radius_m - GRIPPER_CLEARANCE_M

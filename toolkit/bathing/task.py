@@ -21,11 +21,14 @@ class WiperSpec:
         base_rpy_rad: Its base's roll, pitch, yaw in the world frame [rad] (degrees in the file,
             within +-360).
         rest_rad: Its joint angles between wiping passes (6) [rad] (degrees in the file).
+        clearance_m: Its plans keep this far from everything but the skin under the pad (it
+            tracks them within millimetres, the arm moves under the pad) [m].
     """
 
     base_xyz_m: tuple[float, ...] = bounded(-5.0, 5.0, n=3)
     base_rpy_rad: tuple[float, ...] = bounded(-360.0, 360.0, n=3, degrees=True)
     rest_rad: tuple[float, ...] = bounded(-360.0, 360.0, n=6, degrees=True)
+    clearance_m: float = bounded(0.0, 0.1)
 
 
 @dataclass(frozen=True)

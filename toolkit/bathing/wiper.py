@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import coal
 import numpy as np
@@ -25,7 +27,7 @@ import pinocchio as pin
 from toolkit.bathing.task import BathingTask
 from toolkit.errors import SceneError
 from toolkit.human_arm import origin_xml
-from toolkit.model import ROBOT_TOOL_FRAME, CoupledModel, robot_resources
+from toolkit.model import ROBOT_TOOL_FRAME, CoupledModel, rename_meshes, robot_resources
 from toolkit.robot_ik import RobotIK
 from toolkit.scene import Scene
 
@@ -80,11 +82,15 @@ def _box_xml(size: tuple[float, float, float], z_m: float) -> str:
     return f"<collision>{origin_xml(T)}<geometry><box size={dims!r}/></geometry></collision>"
 
 
-def wiper_urdf(scene: Scene, task: BathingTask) -> str:
+def wiper_urdf(
+    scene: Scene, task: BathingTask, mesh_filename: Callable[[Path], str] | None = None
+) -> str:
     """URDF text of the wiper in the world frame: the scene's robot renamed ``wiper_...`` on
-    the task's base, with its tool (``package://`` meshes, as the robot's URDF has them)."""
+    the task's base, with its tool; ``mesh_filename`` as `toolkit.model.system_urdf` takes it
+    (None: ``package://`` meshes, as the robot's URDF has them)."""
     res = robot_resources(scene.robot.urdf, scene.robot.srdf)
     robot = ET.parse(res.urdf_path).getroot()
+    rename_meshes(robot, res, mesh_filename)
     keep = []
     for el in list(robot):
         if el.tag not in ("link", "joint") or (el.tag == "link" and el.get("name") == "world"):
@@ -192,6 +198,7 @@ class WiperModel:
         self.lower = self.model.lowerPositionLimit.copy()
         self.upper = self.model.upperPositionLimit.copy()
         self.rest = np.array(task.wiper.rest_rad)
+        self.clearance_m = task.wiper.clearance_m
         if np.any(self.rest < self.lower) or np.any(self.rest > self.upper):
             raise SceneError("outside the robot's joint limits", key="wiper.rest_deg")
         q0 = np.zeros(self.model.nq)
@@ -253,33 +260,47 @@ class WiperModel:
         )
 
     def collisions(
-        self, q: np.ndarray, scene: SceneAt, first: bool = False, skin: bool = True
+        self,
+        q: np.ndarray,
+        scene: SceneAt,
+        first: bool = False,
+        skin: bool = True,
+        margin_m: float | None = None,
     ) -> list[WiperCollision]:
         """What the wiper at ``q`` (6) collides with in ``scene`` (`scene_at`) and in itself:
-        every contact but, with ``skin``, the pad's on the arm's skin (without, that one too: a
-        move between strokes); with ``first``, only the first found (the scene first, the tool's
-        parts before the links from the flange down, then the wiper's own pairs)."""
+        every contact, or pair nearer than ``margin_m`` [m] (default: the task's clearance,
+        what plans keep; 0 for a state as it is), but, with ``skin``, the pad's on the arm's
+        skin (without, that one too: a move between strokes); with ``first``, only the first
+        found (the scene first, the tool's parts before the links from the flange down, then
+        the wiper's own pairs, which touch only at no margin). With ``skin`` the plate on the
+        skin is checked at no margin too: the pad's thickness is all that lies between them."""
         pin.updateGeometryPlacements(
             self.model, self.data, self.geometry, self.geometry_data, np.asarray(q, dtype=float)
         )
+        margin = self.clearance_m if margin_m is None else float(margin_m)
         out = []
         request, result = coal.CollisionRequest(), coal.CollisionResult()
+        request.security_margin = margin
+        touching = coal.CollisionRequest()  # the plate on the skin: at no margin
         objects = self.geometry.geometryObjects
         placed = [coal.Transform3s(M.rotation, M.translation) for M in self.geometry_data.oMg]
         centres = [_centre(o, self.geometry_data.oMg[i]) for i, o in enumerate(objects)]
         for i in reversed(range(len(objects))):  # the tool's parts last in the model
             obj, part = objects[i], self.parts[i]
             gap = np.linalg.norm(scene.centres_m - centres[i], axis=1)
-            near = gap <= scene.radii_m + obj.geometry.aabb_radius  # bounding spheres meet
+            near = gap <= scene.radii_m + obj.geometry.aabb_radius + margin  # spheres meet
             if part == "pad_link" and skin:
                 near &= ~scene.skin  # the pad on the skin: where it is meant to be
             for j in np.flatnonzero(near):
                 result.clear()
                 geometry, T = scene.geometries[j], scene.transforms[j]
-                if coal.collide(obj.geometry, placed[i], geometry, T, request, result):
+                # on a stroke the plate is the pad's thickness off the skin, by design
+                req = touching if skin and part == "plate" and scene.skin[j] else request
+                if coal.collide(obj.geometry, placed[i], geometry, T, req, result):
                     out.append(WiperCollision(part, scene.owners[j]))
                     if first:
                         return out
+        request.security_margin = 0.0  # links of one chain run close by design
         for a, b in self.self_pairs:  # the wiper folded into itself
             reach = objects[a].geometry.aabb_radius + objects[b].geometry.aabb_radius
             if np.linalg.norm(centres[a] - centres[b]) > reach:

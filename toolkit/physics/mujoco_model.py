@@ -17,16 +17,23 @@ reads the STL collision meshes). Added from the scene's ``[physics]`` table:
 Contacts act only between the person's arm and the body and furniture (the bed carries an arm a
 spasm presses into it); the robot has none: the executor checks every collision itself (coal, the
 planner's own test) at every monitor tick.
+
+A `SecondRobot` (bed bathing's wiper) joins the same model on joint PD control of its own
+(gravity compensated too), at rest from a reset; of its geometry only the links it names touch
+the person's arm, each on a spring of its own (a foam pad, with its own friction), and nothing
+else of it touches anything.
 """
 
 from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from functools import cached_property
 
 import mujoco
 import numpy as np
 
+from toolkit.errors import ArgumentError
 from toolkit.geometry.tree import KinematicTree
 from toolkit.human_arm import GRASP_HUMAN_FRAME
 from toolkit.model import GRASP_ROBOT_FRAME, JOINT_NAMES, system_urdf
@@ -35,6 +42,67 @@ from toolkit.scene import Scene
 
 ARM_LINKS: tuple[str, str] = ("human_upper_arm", "human_forearm")
 _COMPILER = '<mujoco><compiler fusestatic="false" discardvisual="true"/></mujoco>'
+
+
+@dataclass(frozen=True)
+class SecondRobot:
+    """Another robot in the scene's simulation (bed bathing's wiper).
+
+    Attributes:
+        urdf: Its URDF text in the world frame: a ``world`` link and the robot fixed to it,
+            meshes by path on this machine; no link or joint name of the system's.
+        joints: Its actuated joints, in order.
+        rest_rad: Where it stands after a reset, per joint [rad].
+        kp_nm_rad, kd_nms_rad: Its joints' PD gains [N m/rad], [N m s/rad].
+        touching: Its links whose geometry touches the person's arm (its only contacts).
+            Each rides on a spring along its own z axis, compressed toward its parent by a
+            push on its face (a foam pad): stiffness, damping, its mass, and how far it
+            compresses at most.
+        spring_n_m, damping_ns_m, mass_kg, travel_m: That spring [N/m], [N s/m], the touching
+            link's mass [kg], its travel [m].
+        friction: The touching geometry's sliding friction coefficient on the skin.
+    """
+
+    urdf: str
+    joints: tuple[str, ...]
+    rest_rad: tuple[float, ...]
+    kp_nm_rad: tuple[float, ...]
+    kd_nms_rad: tuple[float, ...]
+    touching: tuple[str, ...]
+    spring_n_m: float = 1000.0
+    damping_ns_m: float = 20.0
+    mass_kg: float = 0.05
+    travel_m: float = 0.015
+    friction: float = 0.4
+
+
+@dataclass(frozen=True)
+class SecondRobotModel:
+    """Where a `SecondRobot` lives in the compiled model.
+
+    Attributes:
+        qpos, dofs: ``qpos`` / ``qvel`` addresses of its joints.
+        position_actuators, velocity_actuators: Actuator ids of its joints.
+        rest_rad: Its joint angles after a reset [rad].
+        touch_geoms: Geom ids of its links that touch the arm.
+        arm_geoms: Geom ids of the person's arm.
+    """
+
+    qpos: np.ndarray
+    dofs: np.ndarray
+    position_actuators: np.ndarray
+    velocity_actuators: np.ndarray
+    rest_rad: np.ndarray
+    touch_geoms: np.ndarray
+    arm_geoms: np.ndarray
+
+    @cached_property
+    def touch_set(self) -> frozenset[int]:
+        return frozenset(int(g) for g in self.touch_geoms)
+
+    @cached_property
+    def arm_set(self) -> frozenset[int]:
+        return frozenset(int(g) for g in self.arm_geoms)
 
 
 @dataclass(frozen=True)
@@ -52,6 +120,7 @@ class PhysicsModel:
         weld: Equality id of the grasp weld.
         grasp_bodies: Body ids of ``grasp_robot`` and ``grasp_human``.
         arm_mass_kg: Total mass of the arm (upper arm, forearm, hand) [kg].
+        second: The second robot's addresses, or None.
     """
 
     model: mujoco.MjModel
@@ -66,10 +135,17 @@ class PhysicsModel:
     weld: int
     grasp_bodies: tuple[int, int]
     arm_mass_kg: float
+    second: SecondRobotModel | None = None
 
 
-def _urdf_for_mujoco(scene: Scene) -> str:
-    text = re.sub(r"<visual>.*?</visual>", "", system_urdf(scene, mesh_filename=str), flags=re.S)
+def _urdf_for_mujoco(scene: Scene, second: SecondRobot | None) -> str:
+    text = system_urdf(scene, mesh_filename=str)
+    if second is not None:  # its links and joints beside the system's, under the same world
+        body = second.urdf[second.urdf.index(">", second.urdf.index("<robot")) + 1 :]
+        body = re.sub(r'<link name="world"\s*/>', "", body.replace("</robot>", ""), count=1)
+        i = text.rindex("</robot>")
+        text = text[:i] + body + text[i:]
+    text = re.sub(r"<visual>.*?</visual>", "", text, flags=re.S)
     i = text.index(">", text.index("<robot")) + 1
     return text[:i] + _COMPILER + text[i:]
 
@@ -82,15 +158,21 @@ def _segment_inertia(
     return [it, it, mass * (r_axial * length) ** 2]
 
 
-def build_physics_model(scene: Scene, tree: KinematicTree) -> PhysicsModel:
-    """Compile the MuJoCo model of ``scene`` (``tree``: its planning model's kinematic tree).
+def build_physics_model(
+    scene: Scene, tree: KinematicTree, second: SecondRobot | None = None
+) -> PhysicsModel:
+    """Compile the MuJoCo model of ``scene`` (``tree``: its planning model's kinematic tree),
+    with a ``second`` robot beside its own.
 
     Raises:
         SceneError: the scene has no ``[physics]`` table.
+        ArgumentError: the second robot's joints, rest or gains do not match.
     """
     scene.require("physics")
     p = scene.physics
-    spec = mujoco.MjSpec.from_string(_urdf_for_mujoco(scene))
+    if second is not None:
+        _check_second(second)
+    spec = mujoco.MjSpec.from_string(_urdf_for_mujoco(scene, second))
     spec.option.timestep = p.timestep_s
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
 
@@ -114,11 +196,18 @@ def build_physics_model(scene: Scene, tree: KinematicTree) -> PhysicsModel:
     for b in spec.bodies:
         if b.name and not b.name.startswith("human_") and not b.name.startswith("obstacle_"):
             b.gravcomp = 1.0  # the robot's controller compensates its own weight
-    for g in spec.geoms:  # contacts between the arm (1) and the body and furniture (2) only
+    touching = set(second.touching) if second is not None else set()
+    # contacts between the arm (1) and the body and furniture (2), the arm and the second
+    # robot's touching links (4), nothing else
+    for g in spec.geoms:
         body = g.parent.name if g.parent is not None else ""
         arm, obstacle = body.startswith("human_"), body.startswith("obstacle_")
         g.contype = 1 if arm else 2 if obstacle else 0
-        g.conaffinity = 2 if arm else 1 if obstacle else 0
+        g.conaffinity = 2 | 4 if arm else 1 if obstacle else 0
+        if body in touching:
+            g.contype, g.conaffinity = 4, 0
+            g.priority = 1  # its friction and softness, not the skin's
+            g.friction = [second.friction, 0.005, 0.0001]
 
     flexion, abduction, rotation, elbow = JOINT_NAMES[6:]
     for name in (flexion, abduction):  # their bodies become fixed to the torso
@@ -140,6 +229,26 @@ def build_physics_model(scene: Scene, tree: KinematicTree) -> PhysicsModel:
         v = spec.add_actuator(name=f"{name}_velocity", target=name)
         v.trntype = mujoco.mjtTrn.mjTRN_JOINT
         v.set_to_velocity(kv=p.robot_kd_nms_rad[i])
+
+    if second is not None:
+        for link in second.touching:  # on its spring
+            b = spec.body(link)
+            b.mass = second.mass_kg
+            b.fullinertia = [1e-5, 1e-5, 1e-5, 0.0, 0.0, 0.0]
+            j = b.add_joint(name=f"{link}_spring", type=mujoco.mjtJoint.mjJNT_SLIDE)
+            j.axis = [0.0, 0.0, 1.0]
+            j.stiffness = [second.spring_n_m, 0.0, 0.0]
+            j.damping = [second.damping_ns_m, 0.0, 0.0]
+            j.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+            j.range = [-second.travel_m, 0.0]
+        for i, name in enumerate(second.joints):
+            spec.joint(name).limited = mujoco.mjtLimited.mjLIMITED_FALSE
+            a = spec.add_actuator(name=f"{name}_position", target=name)
+            a.trntype = mujoco.mjtTrn.mjTRN_JOINT
+            a.set_to_position(kp=second.kp_nm_rad[i])
+            v = spec.add_actuator(name=f"{name}_velocity", target=name)
+            v.trntype = mujoco.mjtTrn.mjTRN_JOINT
+            v.set_to_velocity(kv=second.kd_nms_rad[i])
 
     weld = spec.add_equality(name="grasp")
     weld.type = mujoco.mjtEq.mjEQ_WELD
@@ -174,6 +283,42 @@ def build_physics_model(scene: Scene, tree: KinematicTree) -> PhysicsModel:
             for n in (GRASP_ROBOT_FRAME, GRASP_HUMAN_FRAME)
         ),
         arm_mass_kg=m_up + m_fore + m_hand,
+        second=None if second is None else _second_model(model, second),
+    )
+
+
+def _check_second(second: SecondRobot) -> None:
+    n = len(second.joints)
+    for name in ("rest_rad", "kp_nm_rad", "kd_nms_rad"):
+        values = np.asarray(getattr(second, name), dtype=float)
+        if values.shape != (n,) or not np.all(np.isfinite(values)):
+            raise ArgumentError(f"second.{name}", f"expected {n} finite numbers")
+    springs = (second.spring_n_m, second.damping_ns_m, second.mass_kg, second.travel_m)
+    if not all(v > 0.0 for v in springs) or not second.friction >= 0.0:
+        raise ArgumentError(
+            "second", "needs a positive spring, damping, mass, travel; friction >= 0"
+        )
+
+
+def _second_model(model: mujoco.MjModel, second: SecondRobot) -> SecondRobotModel:
+    def ids(kind: mujoco.mjtObj, names: list[str]) -> np.ndarray:
+        return np.array([mujoco.mj_name2id(model, kind, n) for n in names], dtype=int)
+
+    joints = ids(mujoco.mjtObj.mjOBJ_JOINT, list(second.joints))
+    bodies = ids(mujoco.mjtObj.mjOBJ_BODY, list(second.touching))
+    arm = ids(mujoco.mjtObj.mjOBJ_BODY, list(ARM_LINKS))
+    return SecondRobotModel(
+        qpos=model.jnt_qposadr[joints].copy(),
+        dofs=model.jnt_dofadr[joints].copy(),
+        position_actuators=ids(
+            mujoco.mjtObj.mjOBJ_ACTUATOR, [f"{n}_position" for n in second.joints]
+        ),
+        velocity_actuators=ids(
+            mujoco.mjtObj.mjOBJ_ACTUATOR, [f"{n}_velocity" for n in second.joints]
+        ),
+        rest_rad=np.array(second.rest_rad, dtype=float),
+        touch_geoms=np.flatnonzero(np.isin(model.geom_bodyid, bodies)),
+        arm_geoms=np.flatnonzero(np.isin(model.geom_bodyid, arm)),
     )
 
 

@@ -47,6 +47,7 @@ class Simulation:
         self.shoulder_range_error_rad = 0.0  # of the last bounded `state` read [rad]
         self._bad = 0  # MuJoCo's count of unstable accelerations at the last reset
         self.push: tuple[float, float, np.ndarray] | None = None  # (from [s], to [s], (10,) [N m])
+        self._target = np.zeros(6)  # the robot's last position target [rad]
 
     @property
     def time_s(self) -> float:
@@ -65,7 +66,45 @@ class Simulation:
         self._error_integral = np.zeros(6)
         self.set_state(x)
         self.data.ctrl[pm.position_actuators] = x[:6]
+        self._target = np.array(x[:6], dtype=float)
+        if pm.second is not None:  # the second robot at its rest, holding it
+            self.data.qpos[pm.second.qpos] = pm.second.rest_rad
+            self.command_second(pm.second.rest_rad, np.zeros(len(pm.second.qpos)))
         mujoco.mj_forward(self.model, self.data)
+
+    def command_second(self, q_rad: np.ndarray, qd_rad_s: np.ndarray) -> None:
+        """The second robot's PD targets (its joints) [rad], [rad/s], kept until changed.
+
+        Raises:
+            PhysicsError: the model has no second robot.
+        """
+        second = self._second()
+        self.data.ctrl[second.position_actuators] = q_rad
+        self.data.ctrl[second.velocity_actuators] = qd_rad_s
+
+    def second_position(self) -> np.ndarray:
+        """The second robot's measured joint angles [rad]."""
+        return self.data.qpos[self._second().qpos].copy()
+
+    def second_contact_force_n(self) -> float:
+        """The normal force of the second robot's touching links on the arm [N] (after the
+        last step): the sum over their contacts."""
+        second, d = self._second(), self.data
+        total, f = 0.0, np.empty(6)
+        for i in range(d.ncon):
+            c = d.contact[i]
+            g1, g2 = int(c.geom1), int(c.geom2)
+            if (g1 in second.touch_set and g2 in second.arm_set) or (
+                g2 in second.touch_set and g1 in second.arm_set
+            ):
+                mujoco.mj_contactForce(self.model, d, i, f)
+                total += float(f[0])
+        return total
+
+    def _second(self):
+        if self.physics.second is None:
+            raise PhysicsError("the simulated model has no second robot", self.time_s)
+        return self.physics.second
 
     def set_state(self, x: np.ndarray) -> None:
         """Set the joint angles (10,) [rad], leaving speeds and time."""
@@ -132,6 +171,7 @@ class Simulation:
         arm's steady weight; a controller that integrated the person's pushes would wind up
         against them and push back once they stop)."""
         d, pm, dist = self.data, self.physics, self.disturbance
+        self._target = np.array(q_robot_rad, dtype=float)
         target = dist.robot_target(q_robot_rad, self.timestep_s)
         d.ctrl[pm.position_actuators] = target
         d.ctrl[pm.velocity_actuators] = qd_robot_rad_s
@@ -181,6 +221,11 @@ class Simulation:
         body = self.physics.grasp_bodies[0]
         mujoco.mj_jacBody(self.model, self.data, jp, jr, body)
         return np.vstack([jp[:, self._robot_dofs], jr[:, self._robot_dofs]])
+
+    def robot_target(self) -> np.ndarray:
+        """The robot's last position target (6,) [rad], as commanded (before the disturbance's
+        tracking error)."""
+        return self._target.copy()
 
     def robot_position(self) -> np.ndarray:
         """The robot's measured joint angles (6,) [rad]."""
