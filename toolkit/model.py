@@ -390,12 +390,26 @@ class CoupledModel:
         )
         owner: dict[int, str] = {}
         keep = pin.GeometryModel()
+        capsules = {obstacle_link(o): o for o in scene.obstacles if o.shape == "capsule"}
         for obj in gm.geometryObjects:
             link = self.model.frames[obj.parentFrame].name
-            if link.startswith("human_") or link == "ee_link":
-                continue  # the arm gets exact coal capsules below; ee_link's 1 cm box is dropped
+            if link.startswith("human_") or link == "ee_link" or link in capsules:
+                # the arm and capsule obstacles get exact coal capsules below (URDF writes them
+                # as a cylinder and two spheres); ee_link's 1 cm box is dropped
+                continue
             gid = keep.addGeometryObject(obj)
             owner[gid] = link
+        for link, o in capsules.items():
+            fid = self.model.getFrameId(link)
+            frame = self.model.frames[fid]
+            obj = pin.GeometryObject(
+                f"{link}_capsule",
+                frame.parentJoint,
+                fid,
+                frame.placement,
+                coal.Capsule(o.radius_m, o.length_m),
+            )
+            owner[keep.addGeometryObject(obj)] = link
         for cap in arm_capsules(scene.human):
             fid = self.model.getFrameId(cap.link)
             frame = self.model.frames[fid]

@@ -48,14 +48,17 @@ class ExecutionContext:
     _variants: dict[int, ExecutionContext] = field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
-    def of(cls, system: CoupledSystem) -> ExecutionContext:
-        """Build the context of ``system`` (its scene needs the execution's four tables).
+    def of(cls, system: CoupledSystem, physics: PhysicsModel | None = None) -> ExecutionContext:
+        """Build the context of ``system`` (its scene needs the execution's four tables) on
+        ``physics`` (default: the scene's own model, `toolkit.physics.build_physics_model`;
+        bed bathing's has the wiper in it).
 
         Raises:
             SceneError: a table the execution needs is missing.
         """
         system.scene.require("timing", "physics", "disturbances", "execution")
-        physics = build_physics_model(system.scene, system.model.tree)
+        if physics is None:
+            physics = build_physics_model(system.scene, system.model.tree)
         return cls._with(system, physics)
 
     @classmethod

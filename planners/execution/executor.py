@@ -152,8 +152,11 @@ class _Task:
         make_plan: Any,
         plans: list[PlanResult],
         hold_s: float | None,
+        continuing: bool = False,
     ) -> None:
         self.base = ctx
+        self.continuing = continuing
+        self.t0 = sim.time_s  # the task's start on the simulation's clock [s]
         self.ctx = ctx
         self.sim = sim
         self.goal_x = goal_x
@@ -302,9 +305,15 @@ class _Task:
     def run(self, first: PlanResult) -> str:
         """Execute from ``first``; returns the failure reason or ``""``."""
         traj = timed_path(self.ctx.system, first.path)
-        self.sim.reset(traj.positions[0])
-        self.q_target = self.sim.robot_position()
-        self.rec.tick(0.0, self.sim.state(), self.sim.grasp_residual(), self.ctx.system)
+        if self.continuing:  # from where the simulation is, holding as it held
+            self.q_target = self.sim.robot_target()
+            x = self.read_state(traj.positions[0])
+        else:
+            self.sim.reset(traj.positions[0])
+            self.q_target = self.sim.robot_position()
+            x = self.sim.state()
+        self.t0 = self.sim.time_s
+        self.rec.tick(self.t0, x, self.sim.grasp_residual(), self.ctx.system)
         self._follow(traj, first.path)
         while True:
             for _ in range(self.steps_per_tick):
@@ -336,7 +345,7 @@ class _Task:
         self.rec.speed = max(self.rec.speed, float(np.abs(sim.velocity()[6:]).max()))
         gives_way = self.mode != "track"
         self.rec.tick(t, x, gap, self.ctx.system, sim.shoulder_range_error_rad, gives_way)
-        if t >= spec.task_time_limit_s:
+        if t - self.t0 >= spec.task_time_limit_s:
             if self.mode == "yield" or (self.yields and t - self.yield_start < spec.max_yield_s):
                 self.abort(f"person resisting: task time limit {spec.task_time_limit_s:g} s")
             self.abort(f"task time limit {spec.task_time_limit_s:g} s reached")
@@ -476,7 +485,7 @@ class _Task:
                 self.abort(
                     f"{MAX_REPAIR_ATTEMPTS} recoveries without reaching the goal; last: {why}"
                 )
-            if sim.time_s >= spec.task_time_limit_s:
+            if sim.time_s - self.t0 >= spec.task_time_limit_s:
                 self.abort(f"task time limit {spec.task_time_limit_s:g} s reached; last: {why}")
             self.mode = "hold"
             self.holds += 1
@@ -715,6 +724,7 @@ def execute(
     push: Push | None = None,
     project_start: bool = False,
     hold_s: float | None = None,
+    simulation: Any = None,
 ) -> ExecutionResult:
     """Plan, time, execute under ``disturbance`` with the acting monitor, until at the goal.
 
@@ -734,6 +744,10 @@ def execute(
         project_start: Project an off-manifold start (the result records the change).
         hold_s: How long the robot holds per recovery in simulated time [s]; None (default):
             as long as the recovery really took (measured).
+        simulation: Continue in this `toolkit.physics.Simulation` (of the context's physics
+            model, with its own disturbance) from where it is, instead of a new one reset at
+            the start: the start is then its measured state (bed bathing's rounds). Times in
+            the result are on its clock; ``executed_time_s`` is this task's share.
 
     Raises:
         SceneError: a table the execution needs is missing.
@@ -745,10 +759,18 @@ def execute(
 
     ctx = execution_context(system)
     scene = ctx.system.scene
-    name = DEFAULT_DISTURBANCE if disturbance is None else disturbance
-    dist = Disturbance(
-        name, scene.disturbances, disturbance_scale, np.random.default_rng([seed, 1])
-    )
+    if simulation is not None:
+        if simulation.physics is not ctx.physics:
+            raise ArgumentError("simulation", "must simulate the context's physics model")
+        if disturbance is not None or push is not None:
+            raise ArgumentError("simulation", "carries its own disturbance; no other is applied")
+        dist = simulation.disturbance
+        name, disturbance_scale = dist.name, dist.scale
+    else:
+        name = DEFAULT_DISTURBANCE if disturbance is None else disturbance
+        dist = Disturbance(
+            name, scene.disturbances, disturbance_scale, np.random.default_rng([seed, 1])
+        )
     if push is not None and len(push.torque_nm) != len(JOINT_NAMES):
         raise ArgumentError("push", f"torque_nm needs {len(JOINT_NAMES)} values")
     if hold_s is not None and not (math.isfinite(hold_s) and hold_s >= 0):
@@ -821,10 +843,10 @@ def execute(
     plans = [first]
     while not plans[-1].success and len(plans) <= scene.execution.max_replans:
         plans.append(make_plan(ctx, start, len(plans), True))
-    sim = Simulation(ctx.physics, dist)
+    sim = Simulation(ctx.physics, dist) if simulation is None else simulation
     goal_x = ctx.system.model.check_state(goal, "goal")
     goal_point = ctx.system.model.transform_grasp_human_to_world(goal_x).translation
-    task = _Task(ctx, sim, goal_x, make_plan, plans, hold_s)
+    task = _Task(ctx, sim, goal_x, make_plan, plans, hold_s, simulation is not None)
     if plans[-1].success and "goal_moved_m" in plans[-1].stats:
         task.goal_moved_m = float(plans[-1].stats["goal_moved_m"])
         task.events.append(Event(0.0, NOTE, f"planned to {_moved_goal_words(plans[-1])}"))
@@ -897,7 +919,7 @@ def _result(ctx, task, plans, first, reason, name, scale, seed, planner, goal_po
         total_planning_time_s=sum(p.planning_time_s for p in plans),
         replan_latencies_s=tuple(task.latencies),
         start_change_rad=float(first.stats.get("start_change_rad", 0.0)),
-        executed_time_s=sim.time_s,
+        executed_time_s=sim.time_s - task.t0,
         wall_time_s=time.perf_counter() - wall0,
         max_contact_pos_error_m=max((g[0] for g in rec.gaps), default=0.0),
         max_contact_rot_error_rad=max((g[1] for g in rec.gaps), default=0.0),

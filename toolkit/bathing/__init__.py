@@ -7,6 +7,7 @@ skin targets' layout and the pad's force band; `skin_targets` lays the targets o
 """
 
 from toolkit.bathing.obstacles import scene_with_wiper, wiper_obstacles
+from toolkit.bathing.physics import bathing_physics
 from toolkit.bathing.reach import ROLLS, Reach, reach_targets
 from toolkit.bathing.targets import REGIONS, SkinTargets, skin_targets, targets_in_world
 from toolkit.bathing.task import (
@@ -33,6 +34,7 @@ __all__ = [
     "WiperCollision",
     "WiperModel",
     "WiperSpec",
+    "bathing_physics",
     "load_bathing_task",
     "reach_targets",
     "scene_with_wiper",
