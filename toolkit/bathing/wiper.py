@@ -153,11 +153,16 @@ def pad_frame(point_m: np.ndarray, normal: np.ndarray, along: np.ndarray) -> np.
     """4x4 world pose of the pad's face on ``point_m`` [m]: its z axis along ``-normal`` (the
     skin's outward normal), its x axis along ``along`` (made normal to z)."""
     z = -np.asarray(normal, dtype=float)
-    z /= np.linalg.norm(z)
+    z = z / math.sqrt(z @ z)
     x = np.asarray(along, dtype=float) - (along @ z) * z
-    x /= np.linalg.norm(x)
+    x = x / math.sqrt(x @ x)
     T = np.eye(4)
-    T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    T[:3, 0], T[:3, 2] = x, z
+    T[:3, 1] = (  # z x x, written out (numpy's cross costs more than the rest here)
+        z[1] * x[2] - z[2] * x[1],
+        z[2] * x[0] - z[0] * x[2],
+        z[0] * x[1] - z[1] * x[0],
+    )
     T[:3, 3] = point_m
     return T
 
@@ -194,6 +199,10 @@ class WiperModel:
             for b in range(a + 1, len(joints))
             if abs(joints[a] - joints[b]) >= 2
         ]
+        objects = self.geometry.geometryObjects
+        self._local_centres = np.array([np.asarray(o.geometry.aabb_center) for o in objects])
+        self._radii = np.array([o.geometry.aabb_radius for o in objects])
+        self._pad = self.parts.index("pad_link")
         self.frame_pad = self.model.getFrameId(PAD_FRAME)
         self.lower = self.model.lowerPositionLimit.copy()
         self.upper = self.model.upperPositionLimit.copy()
@@ -283,15 +292,24 @@ class WiperModel:
         request.security_margin = margin
         touching = coal.CollisionRequest()  # the plate on the skin: at no margin
         objects = self.geometry.geometryObjects
-        placed = [coal.Transform3s(M.rotation, M.translation) for M in self.geometry_data.oMg]
-        centres = [_centre(o, self.geometry_data.oMg[i]) for i, o in enumerate(objects)]
+        oMg = self.geometry_data.oMg
+        placements = [(M.rotation, M.translation) for M in oMg]
+        centres = np.array(
+            [R @ c + t for (R, t), c in zip(placements, self._local_centres, strict=True)]
+        )
+        # bounding spheres that meet (or come within the margin): (objects, scene objects)
+        gaps = np.sqrt(((centres[:, None, :] - scene.centres_m[None, :, :]) ** 2).sum(axis=2))
+        meet = gaps <= scene.radii_m[None, :] + self._radii[:, None] + margin
+        if skin:
+            meet[self._pad] &= ~scene.skin  # the pad on the skin: where it is meant to be
+        placed: dict[int, coal.Transform3s] = {}
         for i in reversed(range(len(objects))):  # the tool's parts last in the model
+            if not meet[i].any():
+                continue
             obj, part = objects[i], self.parts[i]
-            gap = np.linalg.norm(scene.centres_m - centres[i], axis=1)
-            near = gap <= scene.radii_m + obj.geometry.aabb_radius + margin  # spheres meet
-            if part == "pad_link" and skin:
-                near &= ~scene.skin  # the pad on the skin: where it is meant to be
-            for j in np.flatnonzero(near):
+            if i not in placed:
+                placed[i] = coal.Transform3s(*placements[i])
+            for j in np.flatnonzero(meet[i]):
                 result.clear()
                 geometry, T = scene.geometries[j], scene.transforms[j]
                 # on a stroke the plate is the pad's thickness off the skin, by design
@@ -302,10 +320,13 @@ class WiperModel:
                         return out
         request.security_margin = 0.0  # links of one chain run close by design
         for a, b in self.self_pairs:  # the wiper folded into itself
-            reach = objects[a].geometry.aabb_radius + objects[b].geometry.aabb_radius
-            if np.linalg.norm(centres[a] - centres[b]) > reach:
+            d = centres[a] - centres[b]
+            if d @ d > (self._radii[a] + self._radii[b]) ** 2:
                 continue  # their bounding spheres apart
             result.clear()
+            for i in (a, b):
+                if i not in placed:
+                    placed[i] = coal.Transform3s(*placements[i])
             ga, gb = objects[a].geometry, objects[b].geometry
             if coal.collide(ga, placed[a], gb, placed[b], request, result):
                 out.append(WiperCollision(self.parts[a], PREFIX + self.parts[b]))
