@@ -26,6 +26,11 @@ DESCRIPTION = (
 COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("plan", "eval.cli.plan", "plan a motion of the arm on a scene"),
     ("execute", "eval.cli.execute", "plan, then execute in a physics simulation under disturbance"),
+    (
+        "bathe",
+        "eval.cli.bathe",
+        "bed bathing: a second robot wipes the arm, the holder repositions it between rounds",
+    ),
     ("view", "eval.cli.view", "write an offline HTML page that animates a plan or an execution"),
     (
         "export-urdf",

@@ -66,6 +66,32 @@ class Motion:
 
 
 @dataclass(frozen=True)
+class Overlay:
+    """Objects drawn over a motion (a second robot, markers on the skin), each with a world pose
+    per state of the motion and, optionally, a time at which it changes colour.
+
+    Attributes:
+        name: Its group in the page's scene tree.
+        shapes: One coal shape per object (as the scene's geometry: box, sphere, cylinder,
+            capsule, mesh).
+        colors: Their colours (0xRRGGBB).
+        poses: World poses per state of the motion (n, k, 4, 4).
+        changes_at_s: Per object, the time it turns ``changed_color``, on the motion's clock
+            (k,) [s]; NaN: never. None: no object changes.
+        changed_color: The colour it turns (0xRRGGBB).
+        counter: The panel's line that counts the objects changed so far (e.g. "wiped").
+    """
+
+    name: str
+    shapes: tuple[Any, ...]
+    colors: tuple[int, ...]
+    poses: np.ndarray
+    changes_at_s: np.ndarray | None = None
+    changed_color: int = 0
+    counter: str = ""
+
+
+@dataclass(frozen=True)
 class FrameMetrics:
     """Per-frame measures shown by the page.
 
@@ -351,6 +377,7 @@ def write_view(
     title: str = "",
     rate_hz: float = DEFAULT_RATE_HZ,
     flag: str = "",
+    overlays: tuple[Overlay, ...] = (),
 ) -> Path:
     """Write one offline HTML page that animates ``states`` on ``system``'s scene.
 
@@ -362,6 +389,7 @@ def write_view(
         title: Shown in the page's title and panel.
         rate_hz: Frames per second for a motion without times [1/s].
         flag: The option that named ``path``, for error messages (``"--view"``).
+        overlays: More objects moving with the motion (`Overlay`).
 
     Returns:
         The path written. Motions longer than `MAX_FRAMES` are shown at that many evenly
@@ -392,9 +420,18 @@ def write_view(
             )
         if np.any(np.diff(times_s) < 0):
             raise ArgumentError("times_s", "must not decrease")
-        times_s = times_s - times_s[0]
+        t0 = float(times_s[0])
+        times_s = times_s - t0
     else:
+        t0 = 0.0
         times_s = np.arange(len(states)) / rate_hz
+    for o in overlays:
+        k = len(o.shapes)
+        if len(o.colors) != k or np.shape(o.poses) != (len(states), k, 4, 4):
+            need = f"{k} colours and ({len(states)}, {k}, 4, 4) poses"
+            raise ArgumentError("overlays", f"{o.name}: {k} shapes need {need}")
+        if o.changes_at_s is not None and np.shape(o.changes_at_s) != (k,):
+            raise ArgumentError("overlays", f"{o.name}: changes_at_s needs {k} times")
     n_given = len(states)
     keep = np.unique(np.round(np.linspace(0, n_given - 1, min(n_given, MAX_FRAMES))).astype(int))
     states, times_s = states[keep], times_s[keep]
@@ -402,10 +439,31 @@ def write_view(
     drawing = _drawing(system)
     metrics = frame_metrics(system, states)
     moving = [drawing.items.index(d) for d in drawing.moving]
-    poses = np.empty((len(states), len(moving), 7), dtype=np.float32)
+    extra = sum(len(o.shapes) for o in overlays)
+    poses = np.empty((len(states), len(moving) + extra, 7), dtype=np.float32)
     for f, x in enumerate(states):
         all_poses = drawing.poses(x)
-        poses[f] = [_pose7(all_poses[i]) for i in moving]
+        poses[f, : len(moving)] = [_pose7(all_poses[i]) for i in moving]
+    commands = drawing.commands(states[0])
+    paths, recolor, counters = [], [], []
+    column = len(moving)
+    for o in overlays:
+        own = np.asarray(o.poses)[keep]
+        for i, (shape, color) in enumerate(zip(o.shapes, o.colors, strict=True)):
+            path = f"{o.name}/{i}"
+            drawn, correction = _overlay_commands(path, shape, color, own[0, i], f"{o.name}{i}")
+            commands += drawn
+            poses[:, column] = [_pose7(T @ correction) for T in own[:, i]]
+            paths.append("/m4c/" + path)
+            column += 1
+            if o.changes_at_s is not None and math.isfinite(o.changes_at_s[i]):
+                at = float(o.changes_at_s[i]) - t0
+                recolor.append({"path": "/m4c/" + path, "at_s": at, "before": color,
+                                "after": o.changed_color})  # fmt: skip
+        if o.counter and o.changes_at_s is not None:
+            at = np.asarray(o.changes_at_s, dtype=float) - t0
+            counters.append({"label": o.counter, "total": len(o.shapes),
+                             "at_s": _fmt(np.sort(at[np.isfinite(at)]), ".6f")})  # fmt: skip
     from toolkit.human_arm import HUMAN_JOINT_NAMES
 
     timing = "real timing" if timed else f"no timing: {rate_hz:g} frames/s"
@@ -415,8 +473,10 @@ def write_view(
         "title": title or f"m4c: {system.scene.name}",
         "scene": system.scene.name,
         "timing": timing,
-        "commands": [base64.b64encode(c).decode("ascii") for c in drawing.commands(states[0])],
-        "moving": ["/m4c/" + drawing.items[i].path for i in moving],
+        "commands": [base64.b64encode(c).decode("ascii") for c in commands],
+        "moving": ["/m4c/" + drawing.items[i].path for i in moving] + paths,
+        "recolor": recolor,
+        "counters": counters,
         "poses": base64.b64encode(poses.tobytes()).decode("ascii"),
         "times_s": _fmt(times_s, ".6f"),
         "camera": _camera(drawing.poses(states[0])),
@@ -432,6 +492,30 @@ def write_view(
         },
     }
     return write_atomic(out, _page(data), flag)
+
+
+def _overlay_commands(
+    path: str, shape: Any, color: int, T: np.ndarray, uid: str
+) -> tuple[list[bytes], np.ndarray]:
+    """msgpack-encoded meshcat commands that draw one overlay object at ``T``, and the
+    correction of its frame (`_meshcat_geometry`)."""
+    import meshcat.commands as mc
+    import meshcat.geometry as g
+    import umsgpack
+    from meshcat.path import Path as MeshcatPath
+
+    made = _meshcat_geometry(shape)
+    if made is None:
+        raise ArgumentError("overlays", f"cannot draw a {type(shape).__name__}")
+    geom, correction = made
+    where = MeshcatPath(("m4c", *path.split("/")))
+    material = g.MeshLambertMaterial(color=color)
+    obj = g.Mesh(geom, material)
+    geom.uuid, material.uuid, obj.uuid = f"g{uid}", f"m{uid}", f"o{uid}"
+    return [
+        umsgpack.packb(mc.SetObject(obj, path=where).lower()),
+        umsgpack.packb(mc.SetTransform(T @ correction, where).lower()),
+    ], correction
 
 
 def _page(data: dict[str, Any]) -> str:
