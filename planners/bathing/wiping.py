@@ -61,6 +61,8 @@ class WipingPlan:
         wiped: Per target, whether a stroke's pad passes within the wiping radius of it (N,).
         left_out: Targets that were reachable but whose stroke was left out, with the reason.
         reason: ``""``, or why no motion at all was planned (the wiper's rest collides).
+        stroke_of: Per waypoint, the stroke it belongs to (from its approach's first waypoint
+            to its retreat's last), -1 on a free move (K,); default: none.
     """
 
     path: np.ndarray
@@ -69,6 +71,11 @@ class WipingPlan:
     wiped: np.ndarray
     left_out: tuple[tuple[int, str], ...]
     reason: str = ""
+    stroke_of: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.stroke_of is None:
+            object.__setattr__(self, "stroke_of", np.full(len(self.path), -1))
 
 
 def _runs(indices: list[int], rings: np.ndarray) -> list[list[int]]:
@@ -134,7 +141,7 @@ def _stroke(
             (
                 h
                 for qi, c in zip(q, contact, strict=True)
-                for h in wiper.collisions(qi, scene, first=True, skin=c)
+                for h in wiper.collisions(qi, scene, first=True, skin=c, near_skin=True)
             ),
             None,
         )
@@ -179,7 +186,7 @@ def plan_wiping(
         for link in set(targets.links)
     }
     todo = remaining & reach.reachable
-    path, contact = [rest], [False]
+    path, contact, stroke_of = [rest], [False], [-1]
     strokes: list[Stroke] = []
     left_out: list[tuple[int, str]] = []
     starts: list[int] = []  # the path's length before each stroke's move into it
@@ -205,20 +212,26 @@ def plan_wiping(
         starts.append(len(path))
         path += list(into) + list(q[1:])
         contact += [False] * len(into) + list(c[1:])
+        # the move's last waypoint is the stroke's first
+        stroke_of += [-1] * (len(into) - 1) + [len(strokes)] * len(q)
         strokes.append(Stroke(np.array(line), q, c, pads))
     home = free_move(wiper, scene, path[-1], rest, rng, JOINT_STEP_RAD)
     while home is None and strokes:  # no way back from the last stroke: it is left out
         dropped = strokes.pop()
         left_out += [(int(i), "no free move back to the rest") for i in dropped.targets]
         cut = starts.pop()
-        path, contact = path[:cut], contact[:cut]
+        path, contact, stroke_of = path[:cut], contact[:cut], stroke_of[:cut]
         home = free_move(wiper, scene, path[-1], rest, rng, JOINT_STEP_RAD)
     if home is not None:
         path += list(home)
         contact += [False] * len(home)
+        stroke_of += [-1] * len(home)
     wiped = np.zeros(len(targets), dtype=bool)
     for s in strokes:
         pads = s.pad_m[s.contact]
         d = np.linalg.norm(positions[:, None, :] - pads[None, :, :], axis=2).min(axis=1)
         wiped |= d <= wiped_within_m
-    return WipingPlan(np.array(path), np.array(contact), tuple(strokes), wiped, tuple(left_out))
+    return WipingPlan(
+        np.array(path), np.array(contact), tuple(strokes), wiped, tuple(left_out), "",
+        np.array(stroke_of),
+    )  # fmt: skip

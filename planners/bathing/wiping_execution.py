@@ -49,9 +49,13 @@ class WipingControl:
 
     Attributes:
         force_target_n: The contact force the loop holds on a stroke [N] (inside the band).
+        force_ceiling_n: Above this force the pad backs off at ``retract_rate_m_s``, on a
+            stroke, its approach and its retreat [N] (between the target and the band's top).
+        retract_rate_m_s: How fast it backs off [m/s].
         force_gain_m_ns: The integral gain from force error to press depth [m/(N s)].
         depth_rate_m_s: The press depth changes at most this fast [m/s].
-        max_depth_m: The press depth is at most this [m].
+        max_depth_m: The press depth is at most this, either way [m] (negative: the pad held
+            back from where the plan has it, the skin met early).
         press_s: At a stroke's first contact waypoint the pad presses this long at most before
             it slides (less once the force is in the band) [s].
         pad_speed_m_s: The pad's largest speed along a stroke, its approach and retreat [m/s].
@@ -60,6 +64,8 @@ class WipingControl:
     """
 
     force_target_n: float = 5.0
+    force_ceiling_n: float = 8.0
+    retract_rate_m_s: float = 0.1
     force_gain_m_ns: float = 0.01
     depth_rate_m_s: float = 0.02
     max_depth_m: float = 0.012
@@ -71,6 +77,8 @@ class WipingControl:
     def __post_init__(self) -> None:
         for name in (
             "force_target_n",
+            "force_ceiling_n",
+            "retract_rate_m_s",
             "force_gain_m_ns",
             "depth_rate_m_s",
             "max_depth_m",
@@ -144,15 +152,9 @@ def _durations_s(wiper: WiperModel, plan: WipingPlan, control: WipingControl) ->
     pads = np.array([wiper.pad_pose(qi).translation for qi in q])
     joint = np.abs(np.diff(q, axis=0)).max(axis=1) / control.joint_speed_rad_s
     pad = np.linalg.norm(np.diff(pads, axis=0), axis=1) / control.pad_speed_m_s
-    near = np.zeros(len(q) - 1, dtype=bool)
-    for s in plan.strokes:  # its waypoints, approach to retreat, in the path
-        first = _find(q, s.q[0])
-        near[first : first + len(s.q) - 1] = True
+    of = plan.stroke_of
+    near = (of[:-1] >= 0) & (of[:-1] == of[1:])  # a segment of a stroke, approach to retreat
     return np.where(near, np.maximum(joint, pad), joint)
-
-
-def _find(path: np.ndarray, q: np.ndarray) -> int:
-    return int(np.argmin(np.abs(path - q).max(axis=1)))
 
 
 def execute_wiping(
@@ -187,8 +189,10 @@ def execute_wiping(
     """
     control = control or WipingControl()
     lo, hi = float(band_n[0]), float(band_n[1])
-    if not lo < control.force_target_n < hi:
-        raise ArgumentError("control.force_target_n", f"must lie inside the band {lo}-{hi} N")
+    if not lo < control.force_target_n < control.force_ceiling_n <= hi:
+        raise ArgumentError(
+            "control", f"needs band low {lo} N < force target < force ceiling <= band high {hi} N"
+        )
     second = sim.physics.second
     if second is None:
         raise ArgumentError("sim", "a simulation of the bathing model (with the wiper) is needed")
@@ -286,15 +290,18 @@ def execute_wiping(
                     if lo + 0.1 * (hi - lo) <= force <= hi - 0.1 * (hi - lo):
                         break
             depth0 = depth
+            near = plan.stroke_of[k] >= 0 and plan.stroke_of[k] == plan.stroke_of[k + 1]
             for i in range(1, steps + 1):
                 q = a + (i / steps) * (b - a)
                 if leaving:  # let go of the depth on the way out
-                    depth = depth0 * (1.0 - i / steps)
-                elif not stroke:
+                    depth = min(depth, depth0 * (1.0 - i / steps))
+                elif not (stroke or near):
                     depth = 0.0
                 force = step(q + press_offset(q, depth), qd, bool(contact[k] or contact[k + 1]))
                 if stroke:
                     depth = _regulate(depth, force, control, dt)
+                elif near:  # approach and retreat: a skin met early is pressed no harder
+                    depth = min(0.0, _regulate(depth, force, control, dt))
     except _GraspLimitError as exc:
         reason = f"grasp force {exc.force_n:.0f} N above the yield level {yield_n:.0f} N"
         _lift_off(sim, wiper, q_hold)
@@ -329,13 +336,17 @@ class _GraspLimitError(Exception):
 
 
 def _regulate(depth: float, force: float, control: WipingControl, dt: float) -> float:
-    """The next press depth: the integral of the force error, its rate and size bounded."""
-    rate = np.clip(
-        control.force_gain_m_ns * (control.force_target_n - force),
-        -control.depth_rate_m_s,
-        control.depth_rate_m_s,
-    )
-    return float(np.clip(depth + rate * dt, 0.0, control.max_depth_m))
+    """The next press depth: the integral of the force error, its rate and size bounded; above
+    the ceiling the pad backs off at the retraction rate."""
+    if force > control.force_ceiling_n:
+        rate = -control.retract_rate_m_s
+    else:
+        rate = np.clip(
+            control.force_gain_m_ns * (control.force_target_n - force),
+            -control.depth_rate_m_s,
+            control.depth_rate_m_s,
+        )
+    return float(np.clip(depth + rate * dt, -control.max_depth_m, control.max_depth_m))
 
 
 def _lift_off(sim, wiper: WiperModel, q_hold: np.ndarray) -> None:

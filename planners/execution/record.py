@@ -9,10 +9,14 @@ from typing import Any
 import numpy as np
 
 from toolkit import JOINT_NAMES, CoupledSystem
+from toolkit.model import ROBOT_LINKS
 
 CLEARANCE_PERIOD_S = 0.5  # all pairs' exact distances this often; near pairs at every tick [s]
 NEAR_M = 0.03  # a pair this close at the last full pass is measured at every tick [m]
 QUASI_STATIC_S = 0.5  # a force held this long is quasi-static; shorter peaks are transients [s]
+# a robot that moved less than this (any joint) since its own pairs were measured keeps their
+# distances (the robot's links against each other and the fixed obstacles: within ~0.1 mm)
+ROBOT_STILL_RAD = 1e-4
 
 
 class Record:
@@ -35,6 +39,16 @@ class Record:
         self._tick_forces: list[float] = []
         self._next_full = -math.inf
         self._near = np.empty(0, dtype=int)
+        self._near_d = np.empty(0)  # their distances at the last tick [m]
+        self._robot_at = np.full(6, np.nan)  # the robot's joints when its pairs were measured
+        names = {o.name for o in system.scene.obstacles}
+        self._robot_only = np.array(
+            [
+                not (p.first.startswith("human_") or p.second.startswith("human_"))
+                and {p.first, p.second} <= names | set(ROBOT_LINKS)
+                for p in system.model.pairs
+            ]
+        )
         self.steps_per_tick = steps_per_tick
 
     def force(self, f: float) -> None:
@@ -85,9 +99,19 @@ class Record:
         if t >= self._next_full:
             d = m.distances(x)
             self._near = np.flatnonzero(d < NEAR_M)
+            self._near_d = d[self._near]
+            self._robot_at = x[:6].copy()
             self._next_full = t + CLEARANCE_PERIOD_S
+        elif self._near.size:
+            still = np.abs(x[:6] - self._robot_at).max() < ROBOT_STILL_RAD
+            redo = ~self._robot_only[self._near] if still else np.ones(self._near.size, bool)
+            if redo.any():
+                self._near_d[redo] = m.distances(x, self._near[redo])
+            if not still:
+                self._robot_at = x[:6].copy()
+            d = self._near_d
         else:
-            d = m.distances(x, self._near) if self._near.size else np.array([math.inf])
+            d = np.array([math.inf])
         self.last_clearance = float(d.min())
         self.clearance = min(self.clearance, self.last_clearance)
         if gap[0] > tol.contact_pos_m or gap[1] > tol.contact_rot_rad:

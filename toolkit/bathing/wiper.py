@@ -275,14 +275,16 @@ class WiperModel:
         first: bool = False,
         skin: bool = True,
         margin_m: float | None = None,
+        near_skin: bool = False,
     ) -> list[WiperCollision]:
         """What the wiper at ``q`` (6) collides with in ``scene`` (`scene_at`) and in itself:
         every contact, or pair nearer than ``margin_m`` [m] (default: the task's clearance,
         what plans keep; 0 for a state as it is), but, with ``skin``, the pad's on the arm's
         skin (without, that one too: a move between strokes); with ``first``, only the first
         found (the scene first, the tool's parts before the links from the flange down, then
-        the wiper's own pairs, which touch only at no margin). With ``skin`` the plate on the
-        skin is checked at no margin too: the pad's thickness is all that lies between them."""
+        the wiper's own pairs, which touch only at no margin). With ``skin`` or ``near_skin``
+        (a stroke's approach and retreat) the tool's face, the pad and the plate, is checked
+        against the skin at no margin: it is meant to come near it."""
         pin.updateGeometryPlacements(
             self.model, self.data, self.geometry, self.geometry_data, np.asarray(q, dtype=float)
         )
@@ -313,7 +315,8 @@ class WiperModel:
                 result.clear()
                 geometry, T = scene.geometries[j], scene.transforms[j]
                 # on a stroke the plate is the pad's thickness off the skin, by design
-                req = touching if skin and part == "plate" and scene.skin[j] else request
+                face = (skin or near_skin) and part in ("plate", "pad_link") and scene.skin[j]
+                req = touching if face else request
                 if coal.collide(obj.geometry, placed[i], geometry, T, req, result):
                     out.append(WiperCollision(part, scene.owners[j]))
                     if first:
