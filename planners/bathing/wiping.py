@@ -6,11 +6,12 @@ lie on a line along the limb; the reachable ones still to wipe, in runs of neigh
 are a **stroke**: the pad's face slides along that line, its z axis into the skin, its length
 across the limb, along it, or turned as the reach found each target (the first that works), at
 most `STEP_M` between waypoints; a run that does not work is halved, down to one target. Each
-stroke starts with an approach from `STANDOFF_M` out along the normal and ends with the same
-retreat, at most `STEP_M` per waypoint too; its IK starts from the reach's pose on its first
-target. Between strokes, and from and back to the rest, the wiper makes free moves
-(`planners.bathing.transfer`), at most `JOINT_STEP_RAD` per waypoint. Every waypoint is
-checked: the pad on the skin only at a stroke's waypoints, nothing else touching anything
+stroke starts with an approach from `STANDOFF_M` out along the normal (or farther, up to
+`MAX_STANDOFF_M`, until a free move may reach it: clear of everything by the wiper's clearance)
+and ends with a retreat as far, at most `STEP_M` per waypoint too; its IK starts from the reach's
+pose on its first target and runs out from the skin. Between strokes, and from and back to the
+rest, the wiper makes free moves (`planners.bathing.transfer`), at most `JOINT_STEP_RAD` per
+waypoint. Every waypoint is checked: the pad on the skin only at a stroke's waypoints, nothing else touching anything
 (`toolkit.bathing.WiperModel.collisions`). A stroke that cannot be solved or joined is left
 out, with its reason.
 """
@@ -29,6 +30,7 @@ from toolkit.model import CoupledModel
 
 STEP_M = 0.01  # the pad's largest move between a stroke's waypoints [m]
 STANDOFF_M = 0.04  # approach and retreat: the pad this far out along the skin's normal [m]
+MAX_STANDOFF_M = 0.1  # ... or farther, to where a free move may start and end [m]
 JOINT_STEP_RAD = 0.05  # the wiper's largest joint move between transfer waypoints [rad]
 MAX_STROKE_JUMP_RAD = 0.2  # a stroke whose IK jumps more between waypoints is left out [rad]
 
@@ -119,36 +121,69 @@ def _stroke(
     """Waypoints (M, 6), contact flags and pad centres of a stroke over ``points_m`` (on one line
     of the skin along the limb's ``axis``, in order), or why there is none: the pad's x axis
     across the limb, along it, or along one of ``rolls`` (directions in the world), the first
-    whose waypoints are all solved and free."""
+    whose waypoints are all solved and free. Its approach and retreat are the shortest, from
+    `STANDOFF_M` out to `MAX_STANDOFF_M`, whose outer end a free move may reach (clear of
+    everything by the wiper's clearance)."""
     ends = points_m[[0, -1]]
     line = ends[0] + np.linspace(0.0, 1.0, _steps(ends) + 1)[:, None] * (ends[1] - ends[0])
-    out = np.linspace(0.0, STANDOFF_M, int(np.ceil(STANDOFF_M / STEP_M)) + 1)[1:, None] * normal
-    pads = np.vstack([line[0] + out[::-1], line, line[-1] + out])  # approach, stroke, retreat
-    contact = np.r_[np.zeros(len(out), bool), np.ones(len(line), bool), np.zeros(len(out), bool)]
+    out = STEP_M * np.arange(1, int(np.ceil(MAX_STANDOFF_M / STEP_M)) + 1)[:, None] * normal
+    least = int(np.ceil(STANDOFF_M / STEP_M - 1e-9))
     across = np.cross(normal, axis)
     why = "no IK along the stroke"
     for direction in (across, -across, axis, -axis, *rolls):
-        q, prev = [], seed
-        for p in pads:
-            sol = wiper.ik.nearest(pad_frame(p, normal, direction), prev)
-            if sol is None or (q and sol.distance_rad > MAX_STROKE_JUMP_RAD):
-                break
-            q.append(sol.q)
-            prev = sol.q
-        if len(q) < len(pads):
+        on = _chain(wiper, line, normal, direction, seed)
+        if len(on) < len(line):
             continue
         hit = next(
-            (
-                h
-                for qi, c in zip(q, contact, strict=True)
-                for h in wiper.collisions(qi, scene, first=True, skin=c, near_skin=True)
-            ),
-            None,
+            (h for qi in on for h in wiper.collisions(qi, scene, first=True, skin=True)), None
         )
-        if hit is None:
-            return np.array(q), contact, pads
-        why = f"{hit.part} / {hit.other}"
+        if hit is not None:
+            why = f"{hit.part} / {hit.other}"
+            continue
+        legs = []
+        for q0, p0 in ((on[0], line[0]), (on[-1], line[-1])):
+            leg = _leg(wiper, scene, p0 + out, normal, direction, q0, least)
+            if isinstance(leg, str):
+                why = leg
+                break
+            legs.append(leg)
+        if len(legs) < 2:
+            continue
+        (q_in, p_in), (q_out, p_out) = legs
+        q = np.vstack([q_in[::-1], on, q_out])
+        pads = np.vstack([p_in[::-1], line, p_out])
+        contact = np.r_[
+            np.zeros(len(q_in), bool), np.ones(len(on), bool), np.zeros(len(q_out), bool)
+        ]
+        return q, contact, pads
     return why
+
+
+def _chain(wiper, pads, normal, direction, seed) -> list[np.ndarray]:
+    """IK along ``pads`` from ``seed``, each waypoint's branch nearest the one before; it stops
+    at the first waypoint out of reach or one that jumps more than `MAX_STROKE_JUMP_RAD`."""
+    q, prev = [], seed
+    for p in pads:
+        sol = wiper.ik.nearest(pad_frame(p, normal, direction), prev)
+        if sol is None or (q and sol.distance_rad > MAX_STROKE_JUMP_RAD):
+            break
+        q.append(sol.q)
+        prev = sol.q
+    return q
+
+
+def _leg(wiper, scene, pads, normal, direction, q0, least):
+    """An approach (or retreat) out from the skin along ``pads`` (from the skin outward), from
+    the stroke's end pose ``q0``: its waypoints and pad centres up to the first, at ``least``
+    steps or more, that is clear for a free move; or why there is none."""
+    q = _chain(wiper, pads, normal, direction, q0)
+    for k, qk in enumerate(q):
+        hit = wiper.collisions(qk, scene, first=True, skin=False, near_skin=True)
+        if hit:
+            return f"{hit[0].part} / {hit[0].other}"
+        if k + 1 >= least and not wiper.collisions(qk, scene, first=True, skin=False):
+            return np.array(q[: k + 1]), pads[: k + 1]
+    return "no approach clear for a free move"
 
 
 def _steps(ends: np.ndarray) -> int:
