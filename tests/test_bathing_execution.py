@@ -71,19 +71,23 @@ def _sim(seated, physics, x, q_wiper=None) -> Simulation:
     return sim
 
 
-def _one_stroke(plan: WipingPlan, out_m: float = 0.0, wiper=None) -> WipingPlan:
+def _one_stroke(plan: WipingPlan, out_m: float = 0.0, wiper=None, press: bool = False):
     """The longest stroke of ``plan`` alone (from its approach to its retreat), its pad moved
-    ``out_m`` along the skin's normal (positive: off the skin; negative: into it) and, if moved,
-    run on position control only (no waypoint of a stroke, so no force loop acts)."""
+    ``out_m`` along the skin's normal (positive: off the skin; negative: into it). Moved, it runs
+    on position control only (no waypoint of a stroke, no force loop) unless ``press``: then
+    only its contact waypoints move and it stays a stroke (for a force loop held still)."""
     s = max(plan.strokes, key=lambda s: len(s.targets))
     q, contact, of = s.q, s.contact, np.zeros(len(s.q), int)
     if out_m:
         moved = []
-        for qi in q:
+        for qi, c in zip(q, contact, strict=True):
             T = wiper.pad_pose(qi).homogeneous
-            T[:3, 3] -= out_m * T[:3, 2]  # the pad's z axis points into the skin
+            if c or not press:
+                T[:3, 3] -= out_m * T[:3, 2]  # the pad's z axis points into the skin
             moved.append(wiper.ik.nearest(T, qi).q)
-        q, contact, of = np.array(moved), np.zeros(len(q), bool), np.full(len(q), -1)
+        q = np.array(moved)
+        if not press:
+            contact, of = np.zeros(len(q), bool), np.full(len(q), -1)
     return WipingPlan(q, contact, (s,), np.zeros_like(plan.wiped), (), "", of)
 
 
@@ -170,13 +174,14 @@ def test_a_pass_above_the_skin_or_pressing_too_hard_wipes_nothing(seated, setup)
     by_distance = np.linalg.norm(positions[:, None] - pads[None], axis=2).min(axis=1) <= radius
     assert by_distance.sum() >= 2
     assert run.peak_pad_force_n == 0.0 and not run.wiped.any() and not run.touched.any()
-    hard = _one_stroke(plan, out_m=-0.009, wiper=wiper)
+    hard = _one_stroke(plan, out_m=-0.009, wiper=wiper, press=True)
     sim = _sim(seated, physics, x, hard.path[0])
-    soft = WipingControl(force_ceiling_n=5.9)  # inside the narrower band (no loop acts here)
-    run = execute_wiping(sim, seated, wiper, hard, targets, (2.0, 6.0), radius, soft)
+    # a force loop that does not act (its rates 1 um/s): the pad stays 9 mm in
+    still = WipingControl(force_ceiling_n=5.9, depth_rate_m_s=1e-6, retract_rate_m_s=1e-6)
+    run = execute_wiping(sim, seated, wiper, hard, targets, (2.0, 6.0), radius, still)
+    assert run.success and run.peak_pad_force_n > 6.0
     # it passes through the band only while it presses in at the start and lets go at the end
     assert (run.touched & ~run.wiped).sum() >= 2
-    assert run.peak_pad_force_n > 6.0
 
 
 def test_bad_wiping_input_is_refused(seated, setup) -> None:
@@ -278,3 +283,40 @@ def test_a_bad_start_or_option_is_typed(seated) -> None:
         (name,) = kwargs
         with pytest.raises(ArgumentError, match=name):
             BathingOptions(**kwargs)
+
+
+def test_the_bathing_experiment_runs_at_a_tiny_size(tmp_path) -> None:
+    """``m4c eval bathing`` on the coarse task, one trial of each method, one round: every trial
+    recorded with its start drawn from its seed, the same start for both methods, a summary row
+    per method agreeing with its trial, the pairing, the table and the plot."""
+    import matplotlib.image
+
+    from planners.goals import sample_goal
+    from toolkit import CoupledSystem
+    from toolkit.bathing import scene_with_wiper
+
+    out = tmp_path / "bathing"
+    argv = ["eval", "bathing", "--scenes", COARSE, "--trials", "1", "--seed", "5",
+            "--rounds", "1", "--candidates", "2", "--coverage", "0.2", "--workers", "1",
+            "--no-progress", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    doc = json.loads((out / "results.json").read_text())
+    trials = doc["trials"]
+    assert [t["method"] for t in trials] == ["optimised", "random"]
+    task = load_bathing_task(COARSE)
+    system = CoupledSystem(task.scene)
+    holder = CoupledSystem(scene_with_wiper(system.scene, WiperModel(system.scene, task)))
+    start = sample_goal(holder, np.random.default_rng(5))
+    for t in trials:
+        np.testing.assert_allclose(t["start"], start)
+        assert t["rounds"] == 1 and t["repositionings"] == 0 and t["seed"] == 5
+        assert t["success"] == (t["coverage"] >= 0.2)
+    for row in doc["summary"]:
+        (t,) = [t for t in trials if t["method"] == row["method"]]
+        assert row["coverage"]["median"] == t["coverage"] and row["trials"] == 1
+    (pair,) = doc["paired"]
+    assert pair["pairs"] == 1 and pair["fewer"] + pair["same"] + pair["more"] == 1
+    text = (out / "table.md").read_text()
+    assert "| next pose |" in text.replace("| task | next pose |", "| next pose |")
+    pixels = matplotlib.image.imread(out / "coverage_per_round.png")
+    assert pixels.shape[0] > 100 and pixels.std() > 0.01

@@ -1,4 +1,4 @@
-"""The paper's experiments by name, in the paper's order: ``m4c eval NAME`` and
+"""The paper's experiments by name, in the paper's order, and our own: ``m4c eval NAME`` and
 ``python -m eval.experiments.NAME`` run the same code with the same options."""
 
 from __future__ import annotations
@@ -19,9 +19,15 @@ EXPERIMENTS: dict[str, str] = {
 }
 
 
+# experiments of our own, beyond the paper's (``m4c eval NAME``; not part of ``m4c eval all``)
+OWN_EXPERIMENTS: dict[str, str] = {
+    "bathing": "eval.experiments.bathing",
+}
+
+
 def experiment(name: str) -> Experiment:
-    """The registered experiment ``name``."""
-    return importlib.import_module(EXPERIMENTS[name]).EXPERIMENT
+    """The registered experiment ``name`` (the paper's or our own)."""
+    return importlib.import_module({**EXPERIMENTS, **OWN_EXPERIMENTS}[name]).EXPERIMENT
 
 
 def add_experiment_parser(sub: argparse._SubParsersAction, name: str) -> argparse.ArgumentParser:

@@ -1,5 +1,6 @@
 """The wiper's free moves between its rest and its strokes: a straight joint-space line where
-that is free, else RRT-Connect in its six joints, shortcut.
+that is free, else the base turned first or last (two lines), else RRT-Connect in its six
+joints, shortcut.
 
 Every waypoint of a move is at most ``step_rad`` from the one before (any joint) and touches
 nothing (`toolkit.bathing.WiperModel.collisions` without the pad's allowance on the skin). The
@@ -17,7 +18,7 @@ from toolkit.bathing import WiperModel
 from toolkit.bathing.wiper import SceneAt
 
 WIDEN_RAD = 3.0  # the sampled box: the ends' box widened by this on every joint [rad]
-MAX_SAMPLES = 2000  # samples before a move counts as not found
+MAX_SAMPLES = 1000  # samples before a move counts as not found
 SHORTCUTS = 40  # random shortcut attempts on a found move
 
 
@@ -72,6 +73,10 @@ def free_move(
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     if _line_free(wiper, scene, a, b, step_rad):
         return _line(a, b, step_rad)
+    for via in _vias(a, b):  # the base turned first, or last: two straight lines
+        free = _free(wiper, scene, via) and _line_free(wiper, scene, a, via, step_rad)
+        if free and _line_free(wiper, scene, via, b, step_rad):
+            return np.vstack([_line(a, via, step_rad), _line(via, b, step_rad)])
     lo = np.maximum(np.minimum(a, b) - WIDEN_RAD, wiper.lower)
     hi = np.minimum(np.maximum(a, b) + WIDEN_RAD, wiper.upper)
     trees = ([a], [b])
@@ -89,6 +94,15 @@ def free_move(
             way = _shortcut(wiper, scene, way, rng, step_rad)
             return np.vstack([_line(p, q, step_rad) for p, q in itertools.pairwise(way)])
     return None
+
+
+def _vias(a: np.ndarray, b: np.ndarray) -> list[np.ndarray]:
+    """Waypoints that split a move into the base's turn and the rest of the arm's motion (a
+    folded arm turned about the base clears most of what the straight line hits)."""
+    first, last = b.copy(), a.copy()
+    first[1:] = a[1:]  # turn the base to where it ends, then move the rest
+    last[1:] = b[1:]  # move the rest, then turn the base
+    return [first, last]
 
 
 def _shortcut(wiper, scene, way: list[np.ndarray], rng, step_rad) -> list[np.ndarray]:

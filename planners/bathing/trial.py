@@ -70,7 +70,8 @@ class BathingOptions:
         plan_time_limit_s: Each of its plans' time limit [s] (None: the planner's default).
         disturbance: A `toolkit.physics.DISTURBANCES` name (or several joined by ``+``) acting
             through the whole trial; None: the default.
-        control: The wiper's timing and force loop.
+        control: The wiper's timing and force loop (None: the defaults of `WipingControl` at
+            the task's speeds, ``[wiper] joint_speed_rad_s`` and ``pad_speed_m_s``).
         hold_s: The holder's hold per recovery in simulated time [s] (None: as long as the
             recovery took; `planners.execution.execute`).
     """
@@ -83,7 +84,7 @@ class BathingOptions:
     planner: str = "crrtc"
     plan_time_limit_s: float | None = None
     disturbance: str | None = None
-    control: WipingControl = field(default_factory=WipingControl)
+    control: WipingControl | None = None
     hold_s: float | None = None
 
     def __post_init__(self) -> None:
@@ -337,6 +338,9 @@ def bathe(
     reason = ""
     x_read = x0
     band = (float(task.force.band_n[0]), float(task.force.band_n[1]))
+    control = options.control or WipingControl(
+        pad_speed_m_s=task.wiper.pad_speed_m_s, joint_speed_rad_s=task.wiper.joint_speed_rad_s
+    )
     repositionings = 0
     for k in range(options.rounds):
         x_read = np.clip(sim.state(x_read, m.x_lower, m.x_upper), m.x_lower, m.x_upper)
@@ -348,7 +352,7 @@ def bathe(
         plan_s = time.perf_counter() - t0
         planning_s += plan_s
         wiping = execute_wiping(
-            sim, system, wiper, plan, targets, band, task.targets.wiped_within_m, options.control
+            sim, system, wiper, plan, targets, band, task.targets.wiped_within_m, control
         )
         new = int((wiping.wiped & remaining).sum())
         remaining &= ~wiping.wiped

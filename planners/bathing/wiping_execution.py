@@ -18,7 +18,8 @@ scene's yield level (``execution.force_yield_fraction`` of ``physics.max_grasp_f
 above it the pad lifts off and the round ends. At the monitor's rate the holder-and-arm state
 is checked as the executor checks it (`planners.execution.Record`: range of motion, collisions,
 the grasp gap), and the wiper's measured pose against the scene and itself (coal,
-`toolkit.bathing.WiperModel.collisions`, the pad allowed on the skin only on a stroke).
+`toolkit.bathing.WiperModel.collisions`, the pad allowed on the skin only on a stroke); a
+collision there stops the wiper where it is and ends the round.
 
 A target is **wiped** when, at a physics step with the contact force inside the band, the pad
 face's centre is within the wiping radius of it, both where the simulation has them (the arm's
@@ -268,6 +269,7 @@ def execute_wiping(
                 hits = wiper.collisions(q_meas, wiper.scene_at(system.model, x), True, on_skin, 0.0)
                 if hits:
                     collision = f"t = {sim.time_s:.2f} s: {hits[0].part} / {hits[0].other}"
+                    raise _StopError(f"the wiper touched {hits[0].other} with its {hits[0].part}")
             times.append(sim.time_s)
             states.append(x)
             wiper_qs.append(q_meas)
@@ -302,6 +304,9 @@ def execute_wiping(
                     depth = _regulate(depth, force, control, dt)
                 elif near:  # approach and retreat: a skin met early is pressed no harder
                     depth = min(0.0, _regulate(depth, force, control, dt))
+    except _StopError as exc:  # the wiper stops where it is
+        reason = exc.reason
+        sim.command_second(sim.second_position(), np.zeros(6))
     except _GraspLimitError as exc:
         reason = f"grasp force {exc.force_n:.0f} N above the yield level {yield_n:.0f} N"
         _lift_off(sim, wiper, q_hold)
@@ -328,6 +333,11 @@ def execute_wiping(
         wall_s=time.perf_counter() - wall0,
         reason=reason,
     )
+
+
+class _StopError(Exception):
+    def __init__(self, reason: str) -> None:
+        self.reason = reason
 
 
 class _GraspLimitError(Exception):

@@ -23,12 +23,16 @@ class WiperSpec:
         rest_rad: Its joint angles between wiping passes (6) [rad] (degrees in the file).
         clearance_m: Its plans keep this far from everything but the skin under the pad (it
             tracks them within millimetres, the arm moves under the pad) [m].
+        joint_speed_rad_s: Its largest joint speed between strokes [rad/s].
+        pad_speed_m_s: Its pad's largest speed on a stroke, its approach and retreat [m/s].
     """
 
     base_xyz_m: tuple[float, ...] = bounded(-5.0, 5.0, n=3)
     base_rpy_rad: tuple[float, ...] = bounded(-360.0, 360.0, n=3, degrees=True)
     rest_rad: tuple[float, ...] = bounded(-360.0, 360.0, n=6, degrees=True)
     clearance_m: float = bounded(0.0, 0.1)
+    joint_speed_rad_s: float = bounded(0.01, 3.0)
+    pad_speed_m_s: float = bounded(0.005, 0.5)
 
 
 @dataclass(frozen=True)
