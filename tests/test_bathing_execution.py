@@ -158,6 +158,10 @@ def test_a_stroke_wipes_with_its_force_in_the_band(seated, setup) -> None:
         np.isnan(run.wiped_at_s[~run.wiped])
     )
     assert run.start_s < np.nanmin(run.wiped_at_s) <= np.nanmax(run.wiped_at_s) <= run.end_s
+    # afterwards the wiper is held still at the plan's last waypoint (no speed target left)
+    second = physics.second
+    np.testing.assert_array_equal(sim.data.ctrl[second.velocity_actuators], 0.0)
+    np.testing.assert_allclose(sim.data.ctrl[second.position_actuators], one.path[-1])
 
 
 def test_a_pass_above_the_skin_or_pressing_too_hard_wipes_nothing(seated, setup) -> None:

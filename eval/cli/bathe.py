@@ -120,9 +120,13 @@ def run(args: argparse.Namespace) -> int:
     if args.output:
         write_atomic(args.output, json.dumps(out), "-o")
     if args.view:
-        from eval.viewer.bathing import write_bathing_view
+        from eval.viewer.bathing import trial_motion, write_bathing_view
 
-        write_bathing_view(task, result, args.view, flag="--view")
+        if len(trial_motion(result, np.zeros(6))[0]):
+            write_bathing_view(task, result, args.view, flag="--view")
+        else:
+            print("bathe: no motion recorded, no page written", file=sys.stderr)
+            args.view = None
     if args.json:
         sys.stdout.write(json.dumps(out) + "\n")
     else:

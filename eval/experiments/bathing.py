@@ -175,7 +175,7 @@ def summarize(records: list[dict[str, Any]], goal: float) -> list[dict[str, Any]
     return rows
 
 
-def paired(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
+def paired(records: list[dict[str, Any]], goal: float) -> list[dict[str, Any]]:
     """Per task, trial by trial: the optimised and the random method's repositionings."""
     out = []
     by = groups(records, "scene", "index")
@@ -185,7 +185,7 @@ def paired(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
         if set(METHODS) <= set(m):
             o, r = m["optimised"], m["random"]
             c = per_task.setdefault(task, {"fewer": 0, "same": 0, "more": 0, "pairs": 0})
-            key, other = _rank(o), _rank(r)
+            key, other = _rank(o, goal), _rank(r, goal)
             c["fewer" if key < other else "same" if key == other else "more"] += 1
             c["pairs"] += 1
     for task, c in per_task.items():
@@ -193,10 +193,10 @@ def paired(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
-def _rank(r: dict[str, Any]) -> tuple:
-    """A trial's rank, better first: reaching the goal, then fewer repositionings to it; short
-    of it, more coverage."""
-    if r["success"]:
+def _rank(r: dict[str, Any], goal: float) -> tuple:
+    """A trial's rank, better first: reaching the coverage goal, then fewer repositionings to
+    it; short of it, more coverage."""
+    if r["coverage"] >= goal - 1e-12:
         return (0, r["repositionings"], 0.0)
     return (1, 0, -r["coverage"])
 
@@ -299,7 +299,7 @@ def run(ctx: Context) -> Outcome:
     ]
     records = ctx.map(run_bathing_trial, trials, desc="bathing")
     rows = summarize(records, a.coverage)
-    pairs = paired(records)
+    pairs = paired(records, a.coverage)
     text = table(rows, pairs, a.coverage)
     for row in rows:
         del row["_records"]

@@ -8,8 +8,9 @@ keep clear of), and the MuJoCo model with both robots (`toolkit.bathing.bathing_
 `toolkit.physics.Simulation` carries the trial from its start to its end, under the named
 disturbance. Round ``k``:
 
-1. the holder-and-arm state is read from the simulation (its range of motion and joint
-   limits applied where the reading lies a hair past them);
+1. the holder-and-arm state is read from the simulation (brought onto its range of motion and
+   joint limits where the reading lies within the execution's tolerance past them; farther, the
+   trial ends);
 2. the wiper's reach over the targets still to wipe there (`toolkit.bathing.reach_targets`)
    and its strokes (`planners.bathing.plan_wiping`);
 3. the strokes executed with the pad's force regulated while the holder holds
@@ -37,6 +38,7 @@ from planners.bathing.next_pose import METHODS, NextPose, NextPoseOptions, choos
 from planners.bathing.wiping import WipingPlan, plan_wiping
 from planners.bathing.wiping_execution import WipingControl, WipingExecution, execute_wiping
 from planners.execution import ExecutionContext, ExecutionResult, execute
+from planners.registry import planner_spec
 from toolkit import CoupledSystem, StateError, ToolkitError
 from toolkit.bathing import (
     REGIONS,
@@ -52,7 +54,12 @@ from toolkit.physics import DEFAULT_DISTURBANCE, Disturbance, Simulation
 
 # a repositioning that failed in one of these ways ends the trial (the others, no plan or no
 # way to the goal, leave the arm where it was held and the next-ranked pose is tried)
-UNSAFE = ("an executed state was invalid", "grasp force", "transient grasp force")
+UNSAFE = (
+    "an executed state was invalid",
+    "grasp force",
+    "transient grasp force",
+    "the simulation became unstable",
+)
 SETTLE_S = 0.5  # the holder holds this long after the start, before the first round [s]
 
 
@@ -287,6 +294,16 @@ def _round_json(r: BathingRound) -> dict[str, Any]:
     }
 
 
+def _read(sim, m, ref: np.ndarray, tolerance_rad: float) -> tuple[np.ndarray, str]:
+    """The simulated holder-and-arm state, a reading within ``tolerance_rad`` past a limit
+    brought onto it; farther past one, the state as read and why it cannot be planned from."""
+    x = sim.state(ref, m.x_lower, m.x_upper)
+    past = float(np.max(np.maximum(m.x_lower - x, x - m.x_upper)))
+    if past > tolerance_rad:
+        return x, f"the state read is {past:.3f} rad past a joint's range"
+    return np.clip(x, m.x_lower, m.x_upper), ""
+
+
 def _coverage(targets, remaining: np.ndarray) -> tuple[float, dict[str, float]]:
     done = ~remaining
     regions = np.array(targets.regions)
@@ -310,6 +327,7 @@ def bathe(
         SceneError: the scene lacks a table the execution needs.
     """
     options = options or BathingOptions()
+    planner_spec(options.planner)  # an unknown planner is refused before the trial
     wall0 = time.perf_counter()
     say = progress or (lambda text: None)
     system = CoupledSystem(task.scene)
@@ -343,7 +361,10 @@ def bathe(
     )
     repositionings = 0
     for k in range(options.rounds):
-        x_read = np.clip(sim.state(x_read, m.x_lower, m.x_upper), m.x_lower, m.x_upper)
+        x_read, past = _read(sim, m, x_read, scene.execution.rom_tolerance_rad)
+        if past:
+            reason = f"round {k}: {past}"
+            break
         t0 = time.perf_counter()
         reach = reach_targets(wiper, m, x_read, targets, only=remaining)
         plan = plan_wiping(
@@ -371,25 +392,36 @@ def bathe(
             rounds.append(this)
             break
         t0 = time.perf_counter()
-        nxt = choose_next_pose(
-            holder, wiper, targets, x_read, remaining, rng, options.next_pose,
-            options.next_pose_options,
-        )  # fmt: skip
+        try:
+            nxt = choose_next_pose(
+                holder, wiper, targets, x_read, remaining, rng, options.next_pose,
+                options.next_pose_options,
+            )  # fmt: skip
+        except ToolkitError as exc:  # no valid pose to draw from here
+            rounds.append(this)
+            reason = f"round {k}: no next pose: {exc}"
+            break
         choice_s = time.perf_counter() - t0
         planning_s += choice_s
         moves: list[ExecutionResult] = []
+        refused = ""
         for i, cand in enumerate(nxt.ranked[: options.tries]):
             if cand.exposed == 0:
                 break
-            here = np.clip(sim.state(x_read, m.x_lower, m.x_upper), m.x_lower, m.x_upper)
+            here, past = _read(sim, m, x_read, scene.execution.rom_tolerance_rad)
+            if past:
+                refused = past
+                break
+            plan_seed = int(np.random.SeedSequence([seed, k, i]).generate_state(1)[0])
             try:
                 res = execute(
-                    ctx, here, cand.state, planner=options.planner,
-                    seed=seed * 1000 + 10 * k + i, time_limit_s=options.plan_time_limit_s,
-                    project_start=True, hold_s=options.hold_s, simulation=sim,
+                    ctx, here, cand.state, planner=options.planner, seed=plan_seed,
+                    time_limit_s=options.plan_time_limit_s, project_start=True,
+                    hold_s=options.hold_s, simulation=sim,
                 )  # fmt: skip
             except ToolkitError as exc:
-                say(f"  reposition {i}: cannot start: {exc}")
+                refused = f"cannot start: {exc}"
+                say(f"  reposition {i}: {refused}")
                 continue
             moves.append(res)
             planning_s += res.total_planning_time_s
@@ -424,8 +456,9 @@ def bathe(
                 if not nxt.ranked or nxt.best.exposed == 0
                 else f"round {k}: the holder reached none of {len(moves)} chosen poses"
             )
-            if moves and moves[-1].reason:
-                reason += f" (last: {moves[-1].reason})"
+            last = moves[-1].reason if moves else refused
+            if last:
+                reason += f" (last: {last})"
             break
     coverage, by_region = _coverage(targets, remaining)
     wiped_at = np.full(len(targets), np.nan)

@@ -13,18 +13,20 @@ waypoint). At a stroke's first contact waypoint the pad presses before it slides
 `WipingControl.press_s`); on the retreat the depth is let go of.
 
 The holder holds where it is, its integral action carrying the arm's weight, and the wiping
-force is one more load on its grasp: the grasp force is checked at every step against the
-scene's yield level (``execution.force_yield_fraction`` of ``physics.max_grasp_force_n``);
-above it the pad lifts off and the round ends. At the monitor's rate the holder-and-arm state
-is checked as the executor checks it (`planners.execution.Record`: range of motion, collisions,
-the grasp gap), and the wiper's measured pose against the scene and itself (coal,
-`toolkit.bathing.WiperModel.collisions`, the pad allowed on the skin only on a stroke); a
-collision there stops the wiper where it is and ends the round.
+force is one more load on its grasp, checked at every step by the safe executor's rules: above
+the scene's transient limit (``physics.transient_grasp_force_n``), or above its yield level
+(``execution.force_yield_fraction`` of ``physics.max_grasp_force_n``) for its
+``execution.yield_delay_s``, the pad lifts off and the round ends. At the monitor's rate the
+holder-and-arm state is checked as the executor checks it (`planners.execution.Record`: range
+of motion, collisions, the grasp gap), and the wiper's measured pose against the scene and
+itself (coal, `toolkit.bathing.WiperModel.collisions` at no margin, the pad allowed on the skin
+only on a stroke); a collision there stops the wiper where it is and ends the round.
 
 A target is **wiped** when, at a physics step with the contact force inside the band, the pad
 face's centre is within the wiping radius of it, both where the simulation has them (the arm's
-bodies as simulated, not as planned). A pass above the skin, or one pressing harder than the
-band, wipes nothing.
+bodies as simulated, not as planned; the face as the tool carries it, uncompressed: the foam's
+compression, a few millimetres, is left out of the distance). A pass above the skin, or one
+pressing harder than the band, wipes nothing.
 """
 
 from __future__ import annotations
@@ -197,12 +199,20 @@ def execute_wiping(
     second = sim.physics.second
     if second is None:
         raise ArgumentError("sim", "a simulation of the bathing model (with the wiper) is needed")
-    if plan.path.ndim != 2 or plan.path.shape[1] != 6 or len(plan.contact) != len(plan.path):
+    k = len(plan.path)
+    if plan.path.ndim != 2 or plan.path.shape[1] != 6 or np.shape(plan.contact) != (k,):
         raise ArgumentError("plan", "a path of (K, 6) waypoints with K contact flags is needed")
+    if np.shape(plan.stroke_of) != (k,):
+        raise ArgumentError("plan", f"stroke_of needs one stroke index per waypoint ({k})")
+    if not (math.isfinite(wiped_within_m) and wiped_within_m > 0):
+        raise ArgumentError("wiped_within_m", f"must be a positive radius, got {wiped_within_m}")
+    if q_hold is not None and (np.shape(q_hold) != (6,) or not np.all(np.isfinite(q_hold))):
+        raise ArgumentError("q_hold", "expected the holder's 6 joint angles")
     wall0 = time.perf_counter()
     model, data = sim.model, sim.data
     spec = system.scene.execution
     yield_n = spec.force_yield_fraction * system.scene.physics.max_grasp_force_n
+    transient_n = system.scene.physics.transient_grasp_force_n
     dt = sim.timestep_s
     q_hold = sim.robot_target() if q_hold is None else np.asarray(q_hold, dtype=float)
     steps_per_check = max(1, round(1.0 / (control.check_rate_hz * dt)))
@@ -217,6 +227,8 @@ def execute_wiping(
     times, states, wiper_qs, forces = [], [], [], []
     contact_s = in_band_s = peak_pad = peak_grasp = 0.0
     collision, reason = "", ""
+    unstable_at: float | None = None  # the simulation's time when it became unstable [s]
+    high_since: float | None = None  # the grasp force above the yield level since [s]
     start_s = sim.time_s
     durations = _durations_s(wiper, plan, control)
     contact = plan.contact
@@ -237,6 +249,7 @@ def execute_wiping(
 
     def step(q_cmd: np.ndarray, qd_cmd: np.ndarray, on_skin: bool) -> float:
         nonlocal contact_s, in_band_s, peak_pad, peak_grasp, collision, step_count, x_ref
+        nonlocal high_since
         sim.command_second(q_cmd, qd_cmd)
         sim.step(q_hold, np.zeros(6))
         step_count += 1
@@ -265,17 +278,25 @@ def execute_wiping(
                 sim.time_s, x, sim.grasp_residual(), system, sim.shoulder_range_error_rad, True
             )
             q_meas = sim.second_position()
+            times.append(sim.time_s)
+            states.append(x)
+            wiper_qs.append(q_meas)
+            forces.append(force)
             if not collision:
                 hits = wiper.collisions(q_meas, wiper.scene_at(system.model, x), True, on_skin, 0.0)
                 if hits:
                     collision = f"t = {sim.time_s:.2f} s: {hits[0].part} / {hits[0].other}"
                     raise _StopError(f"the wiper touched {hits[0].other} with its {hits[0].part}")
-            times.append(sim.time_s)
-            states.append(x)
-            wiper_qs.append(q_meas)
-            forces.append(force)
+        # the safe executor's rules: a transient above its limit at once, the yield level held
+        # for its delay
+        if grasp > transient_n:
+            raise _GraspLimitError(grasp, f"the transient limit {transient_n:.0f} N")
         if grasp > yield_n:
-            raise _GraspLimitError(grasp)
+            high_since = sim.time_s if high_since is None else high_since
+            if sim.time_s - high_since >= spec.yield_delay_s:
+                raise _GraspLimitError(grasp, f"the yield level {yield_n:.0f} N")
+        else:
+            high_since = None
         return force
 
     try:
@@ -302,16 +323,22 @@ def execute_wiping(
                 force = step(q + press_offset(q, depth), qd, bool(contact[k] or contact[k + 1]))
                 if stroke:
                     depth = _regulate(depth, force, control, dt)
-                elif near:  # approach and retreat: a skin met early is pressed no harder
+                elif near and not leaving:  # a skin met early is pressed no harder
                     depth = min(0.0, _regulate(depth, force, control, dt))
+        sim.command_second(plan.path[-1], np.zeros(6))  # at its last waypoint, still
     except _StopError as exc:  # the wiper stops where it is
         reason = exc.reason
         sim.command_second(sim.second_position(), np.zeros(6))
     except _GraspLimitError as exc:
-        reason = f"grasp force {exc.force_n:.0f} N above the yield level {yield_n:.0f} N"
-        _lift_off(sim, wiper, q_hold)
+        reason = f"grasp force {exc.force_n:.0f} N above {exc.limit}"
+        try:
+            _lift_off(sim, wiper, q_hold)
+        except PhysicsError as again:
+            reason += f"; then {again}"
+            unstable_at = again.time_s
     except PhysicsError as exc:
         reason = str(exc)
+        unstable_at = exc.time_s
     quasi = rec.quasi_static_force(steps_per_check * dt)
     return WipingExecution(
         wiped=wiped,
@@ -329,7 +356,7 @@ def execute_wiping(
         violation=rec.violation,
         wiper_collision=collision,
         start_s=start_s,
-        end_s=sim.time_s,
+        end_s=sim.time_s if unstable_at is None else unstable_at,
         wall_s=time.perf_counter() - wall0,
         reason=reason,
     )
@@ -341,8 +368,9 @@ class _StopError(Exception):
 
 
 class _GraspLimitError(Exception):
-    def __init__(self, force_n: float) -> None:
+    def __init__(self, force_n: float, limit: str) -> None:
         self.force_n = force_n
+        self.limit = limit
 
 
 def _regulate(depth: float, force: float, control: WipingControl, dt: float) -> float:

@@ -849,7 +849,7 @@ def execute(
     task = _Task(ctx, sim, goal_x, make_plan, plans, hold_s, simulation is not None)
     if plans[-1].success and "goal_moved_m" in plans[-1].stats:
         task.goal_moved_m = float(plans[-1].stats["goal_moved_m"])
-        task.events.append(Event(0.0, NOTE, f"planned to {_moved_goal_words(plans[-1])}"))
+        task.events.append(Event(task.t0, NOTE, f"planned to {_moved_goal_words(plans[-1])}"))
     if push is not None:
         sim.push = (push.time_s, push.time_s + push.duration_s, np.asarray(push.torque_nm))
         task.events.append(Event(push.time_s, NOTE, "push injected"))

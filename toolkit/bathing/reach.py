@@ -3,7 +3,8 @@
 For each target (`toolkit.bathing.targets`) at the holder-and-arm state ``x``: the pad's face on
 the target, its z axis along the skin's inward normal, at `ROLLS` rolls about it, each roll's
 in-limit IK branch nearest the wiper's seed (`WiperModel.poses_on`), nearest first; the first
-pose that collides with nothing but the skin under the pad is the target's. A target the bed or
+pose clear of everything by the wiper's clearance, but for the skin under the pad (and the
+plate, the pad's thickness off it), is the target's. A target the bed or
 the body lies against at that pose is unreachable there (the pad would be inside them).
 """
 

@@ -173,6 +173,11 @@ def build_physics_model(
     if second is not None:
         _check_second(second)
     spec = mujoco.MjSpec.from_string(_urdf_for_mujoco(scene, second))
+    if second is not None:
+        for kind, names in (("joint", second.joints), ("body", second.touching)):
+            missing = [n for n in names if getattr(spec, kind)(n) is None]
+            if missing:
+                raise ArgumentError(f"second.{kind}s", f"not in its URDF: {', '.join(missing)}")
     spec.option.timestep = p.timestep_s
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
 

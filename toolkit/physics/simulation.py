@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from toolkit.errors import PhysicsError
+from toolkit.errors import ArgumentError, PhysicsError
 from toolkit.physics.disturbance import Disturbance
 from toolkit.physics.mujoco_model import PhysicsModel
 
@@ -76,7 +76,8 @@ class Simulation:
         """The second robot's PD targets (its joints) [rad], [rad/s], kept until changed.
 
         Raises:
-            PhysicsError: the model has no second robot.
+            ArgumentError: the model has no second robot (also of `second_position` and
+                `second_contact_force_n`).
         """
         second = self._second()
         self.data.ctrl[second.position_actuators] = q_rad
@@ -103,7 +104,7 @@ class Simulation:
 
     def _second(self):
         if self.physics.second is None:
-            raise PhysicsError("the simulated model has no second robot", self.time_s)
+            raise ArgumentError("simulation", "its model has no second robot")
         return self.physics.second
 
     def set_state(self, x: np.ndarray) -> None:
