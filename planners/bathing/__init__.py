@@ -9,7 +9,9 @@ from planners.bathing.next_pose import (
     ScoredPose,
     choose_next_pose,
 )
-from planners.bathing.trial import BathingOptions, BathingResult, BathingRound, bathe
+from planners.bathing.trial import bathe
+from planners.bathing.trial_options import BathingOptions
+from planners.bathing.trial_result import BathingResult, BathingRound
 from planners.bathing.wiping import Stroke, WipingPlan, plan_wiping
 from planners.bathing.wiping_execution import WipingControl, WipingExecution, execute_wiping
 

@@ -12,8 +12,8 @@ and ends with a retreat as far, at most `STEP_M` per waypoint too; its IK starts
 pose on its first target and runs out from the skin. Between strokes, and from and back to the
 rest, the wiper makes free moves (`planners.bathing.transfer`), at most `JOINT_STEP_RAD` per
 waypoint. Every waypoint is checked: the pad on the skin only at a stroke's waypoints, nothing
-else within the wiper's clearance of anything (`toolkit.bathing.WiperModel.collisions`). A stroke that cannot be
-solved or joined is left out, with its reason.
+else within the wiper's clearance of anything (`toolkit.bathing.WiperModel.collisions`). A
+stroke that cannot be solved or joined is left out, with its reason.
 """
 
 from __future__ import annotations
