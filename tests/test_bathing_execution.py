@@ -183,7 +183,7 @@ def test_a_pass_above_the_skin_or_pressing_too_hard_wipes_nothing(seated, setup)
     # a force loop that does not act (its rates 1 um/s): the pad stays 9 mm in
     still = WipingControl(force_ceiling_n=5.9, depth_rate_m_s=1e-6, retract_rate_m_s=1e-6)
     run = execute_wiping(sim, seated, wiper, hard, targets, (2.0, 6.0), radius, still)
-    assert run.success and run.peak_pad_force_n > 6.0
+    assert run.peak_pad_force_n > 6.0  # (pressed in, the pad may reach the other segment: a stop)
     # it passes through the band only while it presses in at the start and lets go at the end
     assert (run.touched & ~run.wiped).sum() >= 2
 
@@ -290,9 +290,8 @@ def test_a_bad_start_or_option_is_typed(seated) -> None:
 
 
 def test_the_bathing_experiment_runs_at_a_tiny_size(tmp_path) -> None:
-    """``m4c eval bathing`` on the coarse task, one trial of each method, one round: every trial
-    recorded with its start drawn from its seed, the same start for both methods, a summary row
-    per method agreeing with its trial, the pairing, the table and the plot."""
+    """``m4c eval bathing`` on the coarse task, one trial, one round: the trial recorded with its
+    start drawn from its seed, a summary row agreeing with it, the table and the plot."""
     import matplotlib.image
 
     from planners.goals import sample_goal
@@ -301,26 +300,40 @@ def test_the_bathing_experiment_runs_at_a_tiny_size(tmp_path) -> None:
 
     out = tmp_path / "bathing"
     argv = ["eval", "bathing", "--scenes", COARSE, "--trials", "1", "--seed", "5",
-            "--rounds", "1", "--candidates", "2", "--coverage", "0.2", "--workers", "1",
-            "--no-progress", "--out", str(out)]  # fmt: skip
+            "--methods", "optimised", "--rounds", "1", "--candidates", "2", "--coverage", "0.2",
+            "--workers", "1", "--no-progress", "--out", str(out)]  # fmt: skip
     assert main(argv) == 0
     doc = json.loads((out / "results.json").read_text())
-    trials = doc["trials"]
-    assert [t["method"] for t in trials] == ["optimised", "random"]
+    (t,) = doc["trials"]
     task = load_bathing_task(COARSE)
     system = CoupledSystem(task.scene)
     holder = CoupledSystem(scene_with_wiper(system.scene, WiperModel(system.scene, task)))
-    start = sample_goal(holder, np.random.default_rng(5))
-    for t in trials:
-        np.testing.assert_allclose(t["start"], start)
-        assert t["rounds"] == 1 and t["repositionings"] == 0 and t["seed"] == 5
-        assert t["success"] == (t["coverage"] >= 0.2)
-    for row in doc["summary"]:
-        (t,) = [t for t in trials if t["method"] == row["method"]]
-        assert row["coverage"]["median"] == t["coverage"] and row["trials"] == 1
-    (pair,) = doc["paired"]
-    assert pair["pairs"] == 1 and pair["fewer"] + pair["same"] + pair["more"] == 1
-    text = (out / "table.md").read_text()
-    assert "| next pose |" in text.replace("| task | next pose |", "| next pose |")
+    np.testing.assert_allclose(t["start"], sample_goal(holder, np.random.default_rng(5)))
+    assert t["method"] == "optimised" and t["rounds"] == 1 and t["repositionings"] == 0
+    assert t["seed"] == 5 and t["success"] == (t["coverage"] >= 0.2)
+    (row,) = doc["summary"]
+    assert row["coverage"]["median"] == t["coverage"] and row["trials"] == 1
+    assert doc["paired"] == []  # one method: nothing to pair
+    assert "| task | next pose |" in (out / "table.md").read_text()
     pixels = matplotlib.image.imread(out / "coverage_per_round.png")
     assert pixels.shape[0] > 100 and pixels.std() > 0.01
+
+
+def test_the_paired_count_ranks_reaching_the_goal_first() -> None:
+    """Trial by trial: reaching the goal beats not reaching it whatever the repositionings; both
+    reaching it, fewer repositionings win; neither, more coverage wins; a pair is counted once."""
+    from eval.experiments.bathing import paired
+
+    def trial(index, method, coverage, repositionings):
+        return {"scene": "s", "index": index, "method": method, "coverage": coverage,
+                "repositionings": repositionings}  # fmt: skip
+
+    records = [
+        trial(0, "optimised", 0.96, 5), trial(0, "random", 0.90, 1),  # only it reaches: fewer
+        trial(1, "optimised", 0.97, 2), trial(1, "random", 0.99, 3),  # both: 2 < 3, fewer
+        trial(2, "optimised", 0.80, 9), trial(2, "random", 0.85, 1),  # neither: covers less
+        trial(3, "optimised", 0.95, 2), trial(3, "random", 0.95, 2),  # the same
+        trial(4, "random", 0.50, 0),  # no pair
+    ]  # fmt: skip
+    (p,) = paired(records, 0.95)
+    assert p == {"scene": "s", "fewer": 2, "same": 1, "more": 1, "pairs": 4}

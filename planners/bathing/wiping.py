@@ -117,6 +117,7 @@ def _stroke(
     axis: np.ndarray,
     seed: np.ndarray,
     rolls: list[np.ndarray],
+    link: str,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | str:
     """Waypoints (M, 6), contact flags and pad centres of a stroke over ``points_m`` (on one line
     of the skin along the limb's ``axis``, in order), or why there is none: the pad's x axis
@@ -135,7 +136,7 @@ def _stroke(
         if len(on) < len(line):
             continue
         hit = next(
-            (h for qi in on for h in wiper.collisions(qi, scene, first=True, skin=True)), None
+            (h for qi in on for h in wiper.collisions(qi, scene, first=True, skin=link)), None
         )
         if hit is not None:
             why = f"{hit.part} / {hit.other}"
@@ -231,7 +232,8 @@ def plan_wiping(
         axis = axes[targets.links[line[0]]]
         rolls = [wiper.pad_pose(reach.q[i]).rotation[:, 0] for i in line]
         seed = reach.q[line[0]]  # a free pose on its first target: the stroke's branch
-        made = _stroke(wiper, scene, positions[line], normals[line[0]], axis, seed, rolls)
+        link = targets.links[line[0]]  # the pad on this segment's skin, no other's
+        made = _stroke(wiper, scene, positions[line], normals[line[0]], axis, seed, rolls, link)
         if isinstance(made, str):
             if len(line) > 1:  # shorter strokes, down to one target each (the reach's own pose)
                 half = len(line) // 2

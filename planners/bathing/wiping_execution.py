@@ -218,9 +218,9 @@ def execute_wiping(
     steps_per_check = max(1, round(1.0 / (control.check_rate_hz * dt)))
     rec = Record(system, steps_per_check)
     pad_body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, PAD_FRAME)
-    links = sorted(set(targets.links))
-    bodies = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n) for n in links]
-    on = [np.array([name == link for name in targets.links]) for link in links]
+    segments = sorted(set(targets.links))
+    bodies = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n) for n in segments]
+    on = [np.array([name == link for name in targets.links]) for link in segments]
     n = len(targets)
     wiped, touched = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
     wiped_at = np.full(n, np.nan)
@@ -247,7 +247,7 @@ def execute_wiping(
         dq, *_ = np.linalg.lstsq(J, np.r_[depth_m * axis, 0.0, 0.0, 0.0], rcond=1e-6)
         return dq
 
-    def step(q_cmd: np.ndarray, qd_cmd: np.ndarray, on_skin: bool) -> float:
+    def step(q_cmd: np.ndarray, qd_cmd: np.ndarray, on_skin: bool | str) -> float:
         nonlocal contact_s, in_band_s, peak_pad, peak_grasp, collision, step_count, x_ref
         nonlocal high_since
         sim.command_second(q_cmd, qd_cmd)
@@ -304,11 +304,15 @@ def execute_wiping(
             a, b = plan.path[k], plan.path[k + 1]
             stroke = bool(contact[k] and contact[k + 1])
             leaving = bool(contact[k] and not contact[k + 1])
+            # where the pad may be on the skin: the segment its stroke wipes, no other
+            of = int(plan.stroke_of[k])
+            near_skin = bool(contact[k] or contact[k + 1]) and of >= 0
+            skin = targets.links[plan.strokes[of].targets[0]] if near_skin else False
             steps = max(1, math.ceil(seg_s / dt))
             qd = (b - a) / (steps * dt)
             if stroke and (k == 0 or not contact[k - 1]):  # press before sliding
                 for _ in range(max(1, math.ceil(control.press_s / dt))):
-                    force = step(a + press_offset(a, depth), np.zeros(6), True)
+                    force = step(a + press_offset(a, depth), np.zeros(6), skin)
                     depth = _regulate(depth, force, control, dt)
                     if lo + 0.1 * (hi - lo) <= force <= hi - 0.1 * (hi - lo):
                         break
@@ -320,7 +324,7 @@ def execute_wiping(
                     depth = min(depth, depth0 * (1.0 - i / steps))
                 elif not (stroke or near):
                     depth = 0.0
-                force = step(q + press_offset(q, depth), qd, bool(contact[k] or contact[k + 1]))
+                force = step(q + press_offset(q, depth), qd, skin)
                 if stroke:
                     depth = _regulate(depth, force, control, dt)
                 elif near and not leaving:  # a skin met early is pressed no harder

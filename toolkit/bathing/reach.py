@@ -3,8 +3,8 @@
 For each target (`toolkit.bathing.targets`) at the holder-and-arm state ``x``: the pad's face on
 the target, its z axis along the skin's inward normal, at `ROLLS` rolls about it, each roll's
 in-limit IK branch nearest the wiper's seed (`WiperModel.poses_on`), nearest first; the first
-pose clear of everything by the wiper's clearance, but for the skin under the pad (and the
-plate, the pad's thickness off it), is the target's. A target the bed or
+pose clear of everything by the wiper's clearance, but for the skin of the target's segment
+under the pad (and the plate, the pad's thickness off it), is the target's. A target the bed or
 the body lies against at that pose is unreachable there (the pad would be inside them).
 """
 
@@ -72,7 +72,7 @@ def reach_targets(
             reasons[i] = "no IK"
             continue
         for k, pose in enumerate(poses):
-            hits = wiper.collisions(pose, scene, first=True)
+            hits = wiper.collisions(pose, scene, first=True, skin=targets.links[i])
             if not hits:
                 reachable[i], q[i] = True, pose
                 break

@@ -34,6 +34,7 @@ from toolkit.scene import Scene
 PREFIX = "wiper_"
 PAD_FRAME = "wiper_pad"
 ROD_RADIUS_M = 0.01  # the rod from the flange to the plate [m]
+TOOL_PARTS = ("rod", "plate", "pad_link")  # the tool's parts, after the robot's links
 
 
 @dataclass(frozen=True)
@@ -273,16 +274,18 @@ class WiperModel:
         q: np.ndarray,
         scene: SceneAt,
         first: bool = False,
-        skin: bool = True,
+        skin: bool | str = True,
         margin_m: float | None = None,
         near_skin: bool = False,
     ) -> list[WiperCollision]:
         """What the wiper at ``q`` (6) collides with in ``scene`` (`scene_at`) and in itself:
         every contact, or pair nearer than ``margin_m`` [m] (default: the task's clearance,
         what plans keep; 0 for a state as it is), but, with ``skin``, the pad's on the arm's
-        skin (without, that one too: a move between strokes); with ``first``, only the first
+        skin (``skin`` a link's name: on that segment's skin only, the pad wiping it; without,
+        that one too: a move between strokes); with ``first``, only the first
         found (the scene first, the tool's parts before the links from the flange down, then
-        the wiper's own pairs, which touch only at no margin). With ``skin`` or ``near_skin``
+        the wiper's own pairs: its links against each other at no margin, its tool against its
+        links at the margin). With ``skin`` or ``near_skin``
         (a stroke's approach and retreat) the tool's face, the pad and the plate, is checked
         against the skin at no margin: it is meant to come near it."""
         pin.updateGeometryPlacements(
@@ -302,8 +305,9 @@ class WiperModel:
         # bounding spheres that meet (or come within the margin): (objects, scene objects)
         gaps = np.sqrt(((centres[:, None, :] - scene.centres_m[None, :, :]) ** 2).sum(axis=2))
         meet = gaps <= scene.radii_m[None, :] + self._radii[:, None] + margin
-        if skin:
-            meet[self._pad] &= ~scene.skin  # the pad on the skin: where it is meant to be
+        if skin:  # the pad on the skin: where it is meant to be
+            on = scene.skin if skin is True else np.array([o == skin for o in scene.owners])
+            meet[self._pad] &= ~on
         placed: dict[int, coal.Transform3s] = {}
         for i in reversed(range(len(objects))):  # the tool's parts last in the model
             if not meet[i].any():
@@ -321,17 +325,21 @@ class WiperModel:
                     out.append(WiperCollision(part, scene.owners[j]))
                     if first:
                         return out
-        request.security_margin = 0.0  # links of one chain run close by design
-        for a, b in self.self_pairs:  # the wiper folded into itself
+        # the wiper folded into itself: the robot's links run close by design (no margin), its
+        # tool keeps the margin from them
+        for a, b in self.self_pairs:
+            tool = self.parts[a] in TOOL_PARTS or self.parts[b] in TOOL_PARTS
+            reach = self._radii[a] + self._radii[b] + (margin if tool else 0.0)
             d = centres[a] - centres[b]
-            if d @ d > (self._radii[a] + self._radii[b]) ** 2:
+            if d @ d > reach**2:
                 continue  # their bounding spheres apart
             result.clear()
             for i in (a, b):
                 if i not in placed:
                     placed[i] = coal.Transform3s(*placements[i])
             ga, gb = objects[a].geometry, objects[b].geometry
-            if coal.collide(ga, placed[a], gb, placed[b], request, result):
+            req = request if tool else touching
+            if coal.collide(ga, placed[a], gb, placed[b], req, result):
                 out.append(WiperCollision(self.parts[a], PREFIX + self.parts[b]))
                 if first:
                     return out
