@@ -143,7 +143,7 @@ def _stroke(
             continue
         legs = []
         for q0, p0 in ((on[0], line[0]), (on[-1], line[-1])):
-            leg = _leg(wiper, scene, p0 + out, normal, direction, q0, least)
+            leg = _leg(wiper, scene, p0 + out, normal, direction, q0, least, link)
             if isinstance(leg, str):
                 why = leg
                 break
@@ -173,13 +173,13 @@ def _chain(wiper, pads, normal, direction, seed) -> list[np.ndarray]:
     return q
 
 
-def _leg(wiper, scene, pads, normal, direction, q0, least):
+def _leg(wiper, scene, pads, normal, direction, q0, least, link):
     """An approach (or retreat) out from the skin along ``pads`` (from the skin outward), from
     the stroke's end pose ``q0``: its waypoints and pad centres up to the first, at ``least``
     steps or more, that is clear for a free move; or why there is none."""
     q = _chain(wiper, pads, normal, direction, q0)
     for k, qk in enumerate(q):
-        hit = wiper.collisions(qk, scene, first=True, skin=False, near_skin=True)
+        hit = wiper.collisions(qk, scene, first=True, skin=False, near_skin=link)
         if hit:
             return f"{hit[0].part} / {hit[0].other}"
         if k + 1 >= least and not wiper.collisions(qk, scene, first=True, skin=False):

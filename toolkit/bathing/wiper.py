@@ -276,7 +276,7 @@ class WiperModel:
         first: bool = False,
         skin: bool | str = True,
         margin_m: float | None = None,
-        near_skin: bool = False,
+        near_skin: bool | str = False,
     ) -> list[WiperCollision]:
         """What the wiper at ``q`` (6) collides with in ``scene`` (`scene_at`) and in itself:
         every contact, or pair nearer than ``margin_m`` [m] (default: the task's clearance,
@@ -285,9 +285,10 @@ class WiperModel:
         that one too: a move between strokes); with ``first``, only the first
         found (the scene first, the tool's parts before the links from the flange down, then
         the wiper's own pairs: its links against each other at no margin, its tool against its
-        links at the margin). With ``skin`` or ``near_skin``
-        (a stroke's approach and retreat) the tool's face, the pad and the plate, is checked
-        against the skin at no margin: it is meant to come near it."""
+        links at the margin). With ``skin`` or ``near_skin`` (a stroke's approach and retreat)
+        the tool's face, the pad and the plate, is checked against the skin at no margin: it is
+        meant to come near it (given a link's name, that segment's skin only; the other's at
+        the margin)."""
         pin.updateGeometryPlacements(
             self.model, self.data, self.geometry, self.geometry_data, np.asarray(q, dtype=float)
         )
@@ -320,6 +321,9 @@ class WiperModel:
                 geometry, T = scene.geometries[j], scene.transforms[j]
                 # on a stroke the plate is the pad's thickness off the skin, by design
                 face = (skin or near_skin) and part in ("plate", "pad_link") and scene.skin[j]
+                wiped = skin if isinstance(skin, str) else near_skin
+                if face and isinstance(wiped, str):  # the other segment: kept at the margin
+                    face = scene.owners[j] == wiped
                 req = touching if face else request
                 if coal.collide(obj.geometry, placed[i], geometry, T, req, result):
                     out.append(WiperCollision(part, scene.owners[j]))
