@@ -90,11 +90,9 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from eval.output import check_output_path, write_atomic
-    from planners.bathing import BathingOptions, NextPoseOptions, bathe
-    from planners.goals import sample_goal
+    from planners.bathing import BathingOptions, NextPoseOptions, bathe, random_start
     from planners.registry import planner_spec
-    from toolkit import CoupledSystem
-    from toolkit.bathing import WiperModel, load_bathing_task, scene_with_wiper
+    from toolkit.bathing import load_bathing_task
 
     disturbance_components(args.disturbance)
     planner_spec(args.planner)
@@ -104,9 +102,7 @@ def run(args: argparse.Namespace) -> int:
     task = load_bathing_task(args.scene)
     start = None
     if args.start_seed is not None:
-        system = CoupledSystem(task.scene)
-        holder = CoupledSystem(scene_with_wiper(system.scene, WiperModel(system.scene, task)))
-        start = sample_goal(holder, np.random.default_rng(args.start_seed))
+        start = random_start(task, np.random.default_rng(args.start_seed))
     options = BathingOptions(
         coverage=args.coverage,
         rounds=args.rounds,

@@ -60,14 +60,11 @@ class BathingTrial:
 
 def run_bathing_trial(t: BathingTrial) -> dict[str, Any]:
     """Run one trial; its record (a trial that cannot start says why)."""
-    from planners.bathing import BathingOptions, NextPoseOptions, bathe
-    from planners.goals import sample_goal
-    from toolkit import CoupledSystem, ToolkitError
-    from toolkit.bathing import WiperModel, load_bathing_task, scene_with_wiper
+    from planners.bathing import BathingOptions, NextPoseOptions, bathe, random_start
+    from toolkit import ToolkitError
+    from toolkit.bathing import load_bathing_task
 
     task = load_bathing_task(t.task)
-    system = CoupledSystem(task.scene)
-    holder = CoupledSystem(scene_with_wiper(system.scene, WiperModel(system.scene, task)))
     record: dict[str, Any] = {
         "index": t.index,
         "scene": t.task,
@@ -75,7 +72,7 @@ def run_bathing_trial(t: BathingTrial) -> dict[str, Any]:
         "seed": t.seed,
     }
     try:
-        start = sample_goal(holder, np.random.default_rng(t.seed))
+        start = random_start(task, np.random.default_rng(t.seed))
         options = BathingOptions(
             coverage=t.coverage,
             rounds=t.rounds,

@@ -9,7 +9,7 @@ from planners.bathing.next_pose import (
     ScoredPose,
     choose_next_pose,
 )
-from planners.bathing.trial import bathe
+from planners.bathing.trial import bathe, random_start
 from planners.bathing.trial_options import BathingOptions
 from planners.bathing.trial_result import BathingResult, BathingRound
 from planners.bathing.wiping import Stroke, WipingPlan, plan_wiping
@@ -31,4 +31,5 @@ __all__ = [
     "choose_next_pose",
     "execute_wiping",
     "plan_wiping",
+    "random_start",
 ]

@@ -38,6 +38,7 @@ from planners.bathing.trial_result import BathingResult, BathingRound
 from planners.bathing.wiping import plan_wiping
 from planners.bathing.wiping_execution import WipingControl, execute_wiping
 from planners.execution import ExecutionContext, ExecutionResult, execute
+from planners.goals import sample_goal
 from planners.registry import planner_spec
 from toolkit import CoupledSystem, StateError, ToolkitError
 from toolkit.bathing import (
@@ -60,6 +61,14 @@ UNSAFE = (
     "the simulation became unstable",
 )
 SETTLE_S = 0.5  # the holder holds this long after the start, before the first round [s]
+
+
+def random_start(task: BathingTask, rng: np.random.Generator) -> np.ndarray:
+    """A valid holder-and-arm state (10) drawn for ``task`` (`planners.goals.sample_goal` on the
+    holder's scene with the wiper at rest): a trial's random initial arm pose."""
+    system = CoupledSystem(task.scene)
+    holder = CoupledSystem(scene_with_wiper(system.scene, WiperModel(system.scene, task)))
+    return sample_goal(holder, rng)
 
 
 def _read(sim, m, ref: np.ndarray, tolerance_rad: float) -> tuple[np.ndarray, str]:

@@ -236,17 +236,6 @@ def execute_wiping(
     step_count = 0
     x_ref = sim.state(None, system.model.x_lower, system.model.x_upper)
 
-    def press_offset(q: np.ndarray, depth_m: float) -> np.ndarray:
-        """Joint offset that moves the pad ``depth_m`` along its own z axis (into the skin)."""
-        if depth_m == 0.0:
-            return np.zeros(6)
-        J = pin.computeFrameJacobian(
-            wiper.model, wiper.data, q, wiper.frame_pad, pin.LOCAL_WORLD_ALIGNED
-        )
-        axis = wiper.data.oMf[wiper.frame_pad].rotation[:, 2]
-        dq, *_ = np.linalg.lstsq(J, np.r_[depth_m * axis, 0.0, 0.0, 0.0], rcond=1e-6)
-        return dq
-
     def step(q_cmd: np.ndarray, qd_cmd: np.ndarray, on_skin: bool | str) -> float:
         nonlocal contact_s, in_band_s, peak_pad, peak_grasp, collision, step_count, x_ref
         nonlocal high_since
@@ -312,7 +301,7 @@ def execute_wiping(
             qd = (b - a) / (steps * dt)
             if stroke and (k == 0 or not contact[k - 1]):  # press before sliding
                 for _ in range(max(1, math.ceil(control.press_s / dt))):
-                    force = step(a + press_offset(a, depth), np.zeros(6), skin)
+                    force = step(a + along_pad_axis(wiper, a, depth), np.zeros(6), skin)
                     depth = _regulate(depth, force, control, dt)
                     if lo + 0.1 * (hi - lo) <= force <= hi - 0.1 * (hi - lo):
                         break
@@ -324,7 +313,7 @@ def execute_wiping(
                     depth = min(depth, depth0 * (1.0 - i / steps))
                 elif not (stroke or near):
                     depth = 0.0
-                force = step(q + press_offset(q, depth), qd, skin)
+                force = step(q + along_pad_axis(wiper, q, depth), qd, skin)
                 if stroke:
                     depth = _regulate(depth, force, control, dt)
                 elif near and not leaving:  # a skin met early is pressed no harder
@@ -391,14 +380,23 @@ def _regulate(depth: float, force: float, control: WipingControl, dt: float) -> 
     return float(np.clip(depth + rate * dt, -control.max_depth_m, control.max_depth_m))
 
 
+def along_pad_axis(wiper: WiperModel, q: np.ndarray, distance_m: float) -> np.ndarray:
+    """The joint offset (6) that moves the pad ``distance_m`` along its own z axis at ``q``
+    (positive: into the skin), through the wiper's Jacobian there."""
+    if distance_m == 0.0:
+        return np.zeros(6)
+    J = pin.computeFrameJacobian(
+        wiper.model, wiper.data, q, wiper.frame_pad, pin.LOCAL_WORLD_ALIGNED
+    )
+    axis = wiper.data.oMf[wiper.frame_pad].rotation[:, 2]
+    dq, *_ = np.linalg.lstsq(J, np.r_[distance_m * axis, 0.0, 0.0, 0.0], rcond=1e-6)
+    return dq
+
+
 def _lift_off(sim, wiper: WiperModel, q_hold: np.ndarray) -> None:
     """The pad straight off the skin, 4 cm along its axis over 0.4 s; the wiper then holds."""
     q0 = sim.second_position()
-    J = pin.computeFrameJacobian(
-        wiper.model, wiper.data, q0, wiper.frame_pad, pin.LOCAL_WORLD_ALIGNED
-    )
-    axis = wiper.data.oMf[wiper.frame_pad].rotation[:, 2]
-    dq, *_ = np.linalg.lstsq(J, np.r_[-0.04 * axis, 0.0, 0.0, 0.0], rcond=1e-6)
+    dq = along_pad_axis(wiper, q0, -0.04)
     steps = max(1, round(0.4 / sim.timestep_s))
     for i in range(1, steps + 1):
         sim.command_second(q0 + dq * i / steps, dq / (steps * sim.timestep_s))

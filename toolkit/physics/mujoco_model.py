@@ -226,14 +226,8 @@ def build_physics_model(
     hinge.stiffness = [p.elbow_stiffness_nm_rad, 0.0, 0.0]
     hinge.damping = [p.elbow_damping_nms_rad, 0.0, 0.0]
     hinge.springref = float(h.rest_rad[3])
-    for i, name in enumerate(JOINT_NAMES[:6]):
-        spec.joint(name).limited = mujoco.mjtLimited.mjLIMITED_FALSE  # the plan keeps the limits
-        a = spec.add_actuator(name=f"{name}_position", target=name)
-        a.trntype = mujoco.mjtTrn.mjTRN_JOINT
-        a.set_to_position(kp=p.robot_kp_nm_rad[i])
-        v = spec.add_actuator(name=f"{name}_velocity", target=name)
-        v.trntype = mujoco.mjtTrn.mjTRN_JOINT
-        v.set_to_velocity(kv=p.robot_kd_nms_rad[i])
+    # the plan keeps the limits
+    _add_joint_pd(spec, JOINT_NAMES[:6], p.robot_kp_nm_rad, p.robot_kd_nms_rad)
 
     if second is not None:
         for link in second.touching:  # on its spring
@@ -246,14 +240,7 @@ def build_physics_model(
             j.damping = [second.damping_ns_m, 0.0, 0.0]
             j.limited = mujoco.mjtLimited.mjLIMITED_TRUE
             j.range = [-second.travel_m, 0.0]
-        for i, name in enumerate(second.joints):
-            spec.joint(name).limited = mujoco.mjtLimited.mjLIMITED_FALSE
-            a = spec.add_actuator(name=f"{name}_position", target=name)
-            a.trntype = mujoco.mjtTrn.mjTRN_JOINT
-            a.set_to_position(kp=second.kp_nm_rad[i])
-            v = spec.add_actuator(name=f"{name}_velocity", target=name)
-            v.trntype = mujoco.mjtTrn.mjTRN_JOINT
-            v.set_to_velocity(kv=second.kd_nms_rad[i])
+        _add_joint_pd(spec, second.joints, second.kp_nm_rad, second.kd_nms_rad)
 
     weld = spec.add_equality(name="grasp")
     weld.type = mujoco.mjtEq.mjEQ_WELD
@@ -290,6 +277,19 @@ def build_physics_model(
         arm_mass_kg=m_up + m_fore + m_hand,
         second=None if second is None else _second_model(model, second),
     )
+
+
+def _add_joint_pd(spec: mujoco.MjSpec, joints, kp_nm_rad, kd_nms_rad) -> None:
+    """Each of ``joints`` unlimited, on a position and a velocity actuator (``NAME_position``,
+    ``NAME_velocity``) with its gains."""
+    for i, name in enumerate(joints):
+        spec.joint(name).limited = mujoco.mjtLimited.mjLIMITED_FALSE
+        a = spec.add_actuator(name=f"{name}_position", target=name)
+        a.trntype = mujoco.mjtTrn.mjTRN_JOINT
+        a.set_to_position(kp=kp_nm_rad[i])
+        v = spec.add_actuator(name=f"{name}_velocity", target=name)
+        v.trntype = mujoco.mjtTrn.mjTRN_JOINT
+        v.set_to_velocity(kv=kd_nms_rad[i])
 
 
 def _check_second(second: SecondRobot) -> None:
