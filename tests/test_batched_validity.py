@@ -139,11 +139,17 @@ def test_agrees_on_constructed_near_contact_states(scene):
 def test_min_distance_matches_the_one_state_value(supine):
     bv = batched_validity(supine)
     X = manifold_states(supine, 25, 9)
-    ref = np.array([supine.model.min_distance(x)[0] for x in X])
+    m = supine.model
+    ref = np.array([m.min_distance(x)[0] for x in X])
     got = bv.min_distance(X)
     # coal's penetration depths of primitives move by ~1e-6 m with its earlier calls
     np.testing.assert_allclose(got, ref, rtol=0, atol=2e-6)
     assert (ref < 0).any() and (ref > 0).any()
+    # the pair named is at that distance (by the one-state distance of that pair alone)
+    d, k = bv.closest_pairs(X)
+    np.testing.assert_allclose(d, got, rtol=0, atol=2e-6)
+    at = np.array([m.distances(x, np.array([i]))[0] for x, i in zip(X, k, strict=True)])
+    np.testing.assert_allclose(at, ref, rtol=0, atol=2e-6)
 
 
 def test_every_mesh_triangle_lies_in_one_bounding_capsule(supine):

@@ -350,18 +350,26 @@ class BatchedValidity:
 
     # -- labels ------------------------------------------------------------------------------------
     def min_distance(self, X: object) -> np.ndarray:
-        """`CoupledModel.min_distance` of each state (N,) [m], by branch and bound.
+        """`CoupledModel.min_distance` of each state (N,) [m], by branch and bound (the distances
+        of `closest_pairs`)."""
+        return self.closest_pairs(X)[0]
+
+    def closest_pairs(self, X: object) -> tuple[np.ndarray, np.ndarray]:
+        """`CoupledModel.min_distance` of each state: the distance (N,) [m] and the index into
+        ``model.pairs`` of a pair at that distance (N,), by branch and bound.
 
         Per state, pairs are visited in order of their conservative lower bound, and coal's
         distance (the one-state call) is computed while a pair's bound is below the smallest
         distance found so far, or below zero: a penetration can read anywhere below. Coal's
         distance of two meshes is never negative (zero in contact), so those pairs are skipped
-        once a negative distance is known. The result is the one-state value bit for bit, except
+        once a negative distance is known. The distance is the one-state value bit for bit, except
         in penetrations of two primitives, whose depth (coal's EPA) depends on coal's earlier
-        calls by up to ~1e-6 m, for the one-state test as well.
+        calls by up to ~1e-6 m, for the one-state test as well; where two pairs are at the same
+        distance, the pair may be either.
         """
         X = self._states(X)
         out = np.empty(len(X))
+        which = np.empty(len(X), dtype=int)
         m = self.model
         for start in range(0, len(X), CHUNK):
             Xc = X[start : start + CHUNK]
@@ -371,16 +379,18 @@ class BatchedValidity:
                 pin.updateGeometryPlacements(
                     m.model, m.data, m.geom_model, m.geom_data, m.q_from_x(Xc[i])
                 )
-                best = np.inf
+                best, best_k = np.inf, int(order[i, 0])
                 for k in order[i]:
                     if lower[i, k] > max(best, 0.0) + DISTANCE_TOL_M:
                         break
                     if best < 0.0 and self._mesh_mesh[k]:
                         continue
                     d = pin.computeDistance(m.geom_model, m.geom_data, int(k)).min_distance
-                    best = min(best, d)
+                    if d < best:
+                        best, best_k = d, int(k)
                 out[start + i] = best
-        return out
+                which[start + i] = best_k
+        return out, which
 
 
 _BUILT: weakref.WeakKeyDictionary[CoupledSystem, BatchedValidity] = weakref.WeakKeyDictionary()

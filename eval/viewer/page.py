@@ -117,30 +117,30 @@ def frame_metrics(system: CoupledSystem, states: np.ndarray) -> FrameMetrics:
     """Contact residual, clearance, ROM margins and validity of each state (toolkit's own code)."""
     from tqdm import tqdm
 
+    from toolkit.batched_validity import batched_validity
     from toolkit.human_arm import HUMAN_JOINT_NAMES
 
     m = system.model
     h = len(HUMAN_JOINT_NAMES)
     lower, upper = m.x_lower[-h:], m.x_upper[-h:]
-    pos, rot, clear, pairs, valid = [], [], [], [], []
+    pos, rot, valid = [], [], []
     bar = tqdm(
         states, "view: frames", unit="frame", leave=False, disable=len(states) < PROGRESS_MIN_FRAMES
     )
     for x in bar:
         err = system.constraint.error(x)
-        d, pair = m.min_distance(x)
         v = system.validity.is_valid(x)
         pos.append(err.pos_m)
         rot.append(err.rot_rad)
-        clear.append(d)
-        pairs.append(str(pair))
         valid.append(v.reason if v.valid else f"{v.reason}: {v.detail}")
+    # the model's min_distance, by branch and bound over the pairs' bounds
+    clear, closest = batched_validity(system).closest_pairs(states)
     arm = states[:, -h:]
     return FrameMetrics(
         np.array(pos),
         np.array(rot),
-        np.array(clear),
-        tuple(pairs),
+        clear,
+        tuple(str(m.pairs[k]) for k in closest),
         np.minimum(arm - lower, upper - arm),
         tuple(valid),
     )
