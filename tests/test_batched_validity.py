@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from eval.bench.validity import manifold_states as bench_states
-from toolkit import CoupledSystem, StateError
+from toolkit import ArgumentError, CoupledSystem, StateError
 from toolkit.batched_validity import BAND_M, BatchedValidity, batched_validity
 
 
@@ -150,6 +150,29 @@ def test_min_distance_matches_the_one_state_value(supine):
     np.testing.assert_allclose(d, got, rtol=0, atol=2e-6)
     at = np.array([m.distances(x, np.array([i]))[0] for x, i in zip(X, k, strict=True)])
     np.testing.assert_allclose(at, ref, rtol=0, atol=2e-6)
+
+
+def test_near_pairs_are_every_pair_nearer_than_the_distance_and_the_smallest(supine):
+    """Against every pair's one-state distance: the same pairs nearer than the distance, their
+    distances, and the smallest of all; a bad distance or batch is typed."""
+    bv = batched_validity(supine)
+    m = supine.model
+    seen, penetrations = 0, 0
+    for x in manifold_states(supine, 20, 10):
+        ref = m.distances(x)
+        penetrations += ref.min() < 0
+        for within in (0.03, 0.1):
+            got = bv.near_pairs(x, within)
+            np.testing.assert_array_equal(got.pair_indices, np.flatnonzero(ref < within))
+            np.testing.assert_allclose(got.distances_m, ref[got.pair_indices], rtol=0, atol=2e-6)
+            assert got.min_distance_m == pytest.approx(ref.min(), abs=2e-6)
+            seen += len(got.pair_indices)
+    assert seen > 0 and penetrations > 0  # some pairs were near, some states penetrate
+    for bad in (0.0, -1.0, float("nan"), "3 cm"):
+        with pytest.raises(ArgumentError):
+            bv.near_pairs(np.zeros(10), bad)
+    with pytest.raises(StateError):
+        bv.near_pairs(np.zeros((2, 10)), 0.03)
 
 
 def test_every_mesh_triangle_lies_in_one_bounding_capsule(supine):

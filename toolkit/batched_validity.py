@@ -30,8 +30,9 @@ A batch (N, 10) runs the one-state test's stages in its order, each on the state
 So a state is declared collision-free only by lower bounds that clear every pair or by coal, and
 colliding only by coal, a witness point or an exact distance; `BAND_M` exceeds coal's tolerance
 (1e-6 m) a hundredfold, and the float differences of the batched kinematics (~1e-15 m) far more.
-`min_distance` gives `CoupledModel.min_distance` with coal distances only for the pairs the
-bounds cannot rule out.
+`min_distance` (`closest_pairs`: with the pair) gives `CoupledModel.min_distance`, and
+`near_pairs` the distances of one state's pairs nearer than a distance, with coal distances only
+for the pairs the bounds cannot rule out.
 """
 
 from __future__ import annotations
@@ -53,7 +54,8 @@ from toolkit.geometry.numpy_distances import NumpyDistances, Poses
 from toolkit.geometry.numpy_kinematics import NumpyKinematics
 from toolkit.geometry.pair_table import PairTable, build_pair_table, table_columns, tabulable
 from toolkit.gimbal import lacking_gimbal_room
-from toolkit.validity import REASONS
+from toolkit.limits import first_joint_outside
+from toolkit.validity import REASONS, ROBOT_JOINTS
 
 if TYPE_CHECKING:
     from toolkit.geometry.tree import KinematicTree
@@ -61,7 +63,7 @@ if TYPE_CHECKING:
 
 BAND_M = 1e-4  # distances within this of the collision margin are left to coal [m]
 RESIDUAL_BAND = 1e-9  # residuals within this of a tolerance are recomputed one by one [m, rad]
-DISTANCE_TOL_M = 1e-4  # slack of the branch and bound of `min_distance` on coal's accuracy [m]
+DISTANCE_TOL_M = 1e-4  # slack of the branch and bounds (`closest_pairs`, `near_pairs`) on coal [m]
 CHUNK = 4096  # states per evaluation chunk (bounds the memory of the pair arrays)
 TABLE_OPEN_SHARE = 0.25  # tabulate a pair the capsules leave to coal on this share of angles
 PROBE_NODES = 24  # angles per joint on which that share is measured
@@ -132,7 +134,8 @@ class BatchedValidity:
     """
 
     def __init__(self, system: CoupledSystem) -> None:
-        self.system = system
+        # not the system itself: the registry of built tests holds them while their system lives
+        self.constraint = system.constraint
         model = system.model
         self.model = model
         self.tolerances = system.scene.tolerances
@@ -182,7 +185,8 @@ class BatchedValidity:
         ):
             raise ArgumentError("system", "another collision set or margin: build its own test")
         new = copy.copy(self)
-        new.system, new.model, new.tolerances = system, system.model, system.scene.tolerances
+        new.constraint, new.model = system.constraint, system.model
+        new.tolerances = system.scene.tolerances
         new.kinematics = _OneWalk(system.model.tree)
         new.distances = copy.copy(self.distances)
         new.distances.kinematics = new.kinematics
@@ -254,11 +258,9 @@ class BatchedValidity:
         pos = np.full(n, np.nan)
         rot = np.full(n, np.nan)
         # 1. limits: the first joint outside decides between the robot's and the arm's
-        outside = (m.x_lower > X) | (m.x_upper < X)
-        bad = outside.any(axis=1)
-        first = np.argmax(outside, axis=1)
-        reason[bad & (first < 6)] = "robot_limits"
-        reason[bad & (first >= 6)] = "human_rom"
+        first = first_joint_outside(X, m.x_lower, m.x_upper)
+        bad = first >= 0
+        reason[bad] = np.where(first[bad] < ROBOT_JOINTS, "robot_limits", "human_rom")
         short = ~bad & lacking_gimbal_room(X, m.x_lower, m.x_upper, tol.gimbal_margin_rad)
         reason[short] = "human_rom"
         bad |= short
@@ -274,7 +276,7 @@ class BatchedValidity:
                 np.abs(o - tol.contact_rot_rad) <= RESIDUAL_BAND
             )
             for i in np.flatnonzero(near):
-                err = self.system.constraint.error(X[live[i]])
+                err = self.constraint.error(X[live[i]])
                 p[i], o[i] = err.pos_m, err.rot_rad
             pos[live], rot[live] = p, o
             off = (p > tol.contact_pos_m) | (o > tol.contact_rot_rad)
@@ -362,10 +364,10 @@ class BatchedValidity:
         distance (the one-state call) is computed while a pair's bound is below the smallest
         distance found so far, or below zero: a penetration can read anywhere below. Coal's
         distance of two meshes is never negative (zero in contact), so those pairs are skipped
-        once a negative distance is known. The distance is the one-state value bit for bit, except
-        in penetrations of two primitives, whose depth (coal's EPA) depends on coal's earlier
-        calls by up to ~1e-6 m, for the one-state test as well; where two pairs are at the same
-        distance, the pair may be either.
+        once a negative distance is known. The distance is the one-state value, up to the
+        dependence of coal's distances of primitive pairs on its earlier calls (a few um, for the
+        one-state test as well: docs/learned-checker.md); of pairs at the same distance, the
+        lowest index, as `CoupledModel.min_distance`'s ``argmin``.
         """
         X = self._states(X)
         out = np.empty(len(X))
@@ -386,11 +388,59 @@ class BatchedValidity:
                     if best < 0.0 and self._mesh_mesh[k]:
                         continue
                     d = pin.computeDistance(m.geom_model, m.geom_data, int(k)).min_distance
-                    if d < best:
+                    if d < best or (d == best and k < best_k):  # `argmin`'s pair in a tie
                         best, best_k = d, int(k)
                 out[start + i] = best
                 which[start + i] = best_k
         return out, which
+
+    def near_pairs(self, x: object, within_m: float) -> NearPairs:
+        """Coal's distance of every pair nearer than ``within_m`` [m] at state ``x`` (10,), and
+        the smallest distance over all pairs, by the bounds.
+
+        The same values as `CoupledModel.distances` (the one-state call of each pair) for those
+        pairs and as `CoupledModel.min_distance` for the smallest, up to the few um by which
+        coal's distances of primitive pairs depend on its earlier calls: coal is asked for every
+        pair whose lower bound is below ``within_m`` or the smallest distance found so far (a
+        bound below zero says nothing of a penetration's depth, so ``within_m`` must be
+        positive). `StateError` for a state of another shape or not finite.
+        """
+        if not isinstance(within_m, int | float) or not (
+            math.isfinite(within_m) and within_m > 0.0
+        ):
+            raise ArgumentError("within_m", f"must be a positive distance [m], got {within_m!r}")
+        X = self.model.check_state(x, "x", limits=False)[None]
+        lower = self._lower_bounds(X, math.inf, self.distances.poses(X))[0]
+        m = self.model
+        pin.updateGeometryPlacements(m.model, m.data, m.geom_model, m.geom_data, m.q_from_x(X[0]))
+        near: list[int] = []
+        near_d: list[float] = []
+        best = math.inf
+        for k in np.argsort(lower):
+            if lower[k] > max(within_m, best) + DISTANCE_TOL_M:
+                break
+            d = pin.computeDistance(m.geom_model, m.geom_data, int(k)).min_distance
+            best = min(best, d)
+            if d < within_m:
+                near.append(int(k))
+                near_d.append(d)
+        order = np.argsort(near, kind="stable")
+        return NearPairs(np.array(near, dtype=int)[order], np.array(near_d)[order], best)
+
+
+@dataclass(frozen=True)
+class NearPairs:
+    """The pairs of one state nearer than a distance (`BatchedValidity.near_pairs`).
+
+    Attributes:
+        pair_indices: Indices into the model's ``pairs``, ascending.
+        distances_m: Coal's distance of each [m].
+        min_distance_m: The smallest distance over all the model's pairs [m].
+    """
+
+    pair_indices: np.ndarray
+    distances_m: np.ndarray
+    min_distance_m: float
 
 
 _BUILT: weakref.WeakKeyDictionary[CoupledSystem, BatchedValidity] = weakref.WeakKeyDictionary()

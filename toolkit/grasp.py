@@ -300,7 +300,7 @@ def _measure(
     desc: str,
     progress: bool,
 ) -> list[GraspYield]:
-    blocked = arm_blocked(collision_checker(scene).system.model, q_H)
+    blocked = arm_blocked(collision_checker(scene).model, q_H)
     bar = tqdm(grasps, desc=desc, unit="grasp", disable=not progress, leave=False)
     return [grasp_yield(scene, d, r, q_H, blocked) for d, r in bar]
 

@@ -35,8 +35,10 @@ from toolkit.human_arm import (
     human_arm_elements,
     origin_xml,
 )
+from toolkit.limits import first_joint_outside
 from toolkit.scene import Obstacle, Scene
 
+LIMIT_SLACK_RAD = 1e-9  # a state at most this far past a limit counts as inside (rounding) [rad]
 ROBOT_JOINT_NAMES: tuple[str, ...] = (
     "shoulder_pan_joint",
     "shoulder_lift_joint",
@@ -358,9 +360,8 @@ class CoupledModel:
         if not np.all(np.isfinite(arr)):
             raise StateError("holds NaN or infinite values", name)
         if limits:
-            bad = np.flatnonzero((arr < self.x_lower - 1e-9) | (arr > self.x_upper + 1e-9))
-            if bad.size:
-                i = int(bad[0])
+            i = first_joint_outside(arr, self.x_lower, self.x_upper, LIMIT_SLACK_RAD)
+            if i >= 0:
                 raise StateError(
                     f"{JOINT_NAMES[i]} = {arr[i]:.4f} rad is outside "
                     f"[{self.x_lower[i]:.4f}, {self.x_upper[i]:.4f}]",

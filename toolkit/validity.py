@@ -13,10 +13,17 @@ import numpy as np
 
 from toolkit.constraint import ContactConstraint, finite_state
 from toolkit.gimbal import ABDUCTION, FLEXION, ROTATION, gimbal_room_rad, lacking_gimbal_room
-from toolkit.model import JOINT_NAMES, CoupledModel
+from toolkit.limits import first_joint_outside
+from toolkit.model import JOINT_NAMES, ROBOT_JOINT_NAMES, CoupledModel
 from toolkit.scene import Tolerances
 
 REASONS: tuple[str, ...] = ("ok", "robot_limits", "human_rom", "contact_residual", "collision")
+ROBOT_JOINTS = len(ROBOT_JOINT_NAMES)  # the state's first columns are the robot's
+
+
+def limits_reason(joint: int) -> str:
+    """The reason for joint ``joint`` outside its limits: the robot's, or the arm's range."""
+    return "robot_limits" if joint < ROBOT_JOINTS else "human_rom"
 
 
 @dataclass(frozen=True)
@@ -57,8 +64,8 @@ class ValidityChecker:
 
     def _outside_limits(self, x: np.ndarray) -> ValidityResult | None:
         m = self.model
-        bad = np.flatnonzero((x < m.x_lower) | (x > m.x_upper))
-        if bad.size == 0:
+        i = first_joint_outside(x, m.x_lower, m.x_upper)
+        if i < 0:
             margin = self.tolerances.gimbal_margin_rad
             if not lacking_gimbal_room(x, m.x_lower, m.x_upper, margin):
                 return None
@@ -72,11 +79,9 @@ class ValidityChecker:
                 f"{JOINT_NAMES[ABDUCTION]} = {x[ABDUCTION]:.4f} rad (the shoulder's gimbal: "
                 f"{margin:g} rad of orientation needs that room)",
             )
-        i = int(bad[0])
-        reason = "robot_limits" if i < 6 else "human_rom"
         return ValidityResult(
             False,
-            reason,
+            limits_reason(i),
             f"{JOINT_NAMES[i]} = {x[i]:.4f} rad outside [{m.x_lower[i]:.4f}, {m.x_upper[i]:.4f}]",
         )
 

@@ -9,9 +9,10 @@ from typing import Any
 import numpy as np
 
 from toolkit import JOINT_NAMES, CoupledSystem
+from toolkit.batched_validity import batched_validity
 from toolkit.model import ROBOT_LINKS
 
-CLEARANCE_PERIOD_S = 0.5  # all pairs' exact distances this often; near pairs at every tick [s]
+CLEARANCE_PERIOD_S = 0.5  # the near pairs and the smallest distance this often, exact [s]
 NEAR_M = 0.03  # a pair this close at the last full pass is measured at every tick [m]
 QUASI_STATIC_S = 0.5  # a force held this long is quasi-static; shorter peaks are transients [s]
 # a robot that moved less than this (any joint) since its own pairs were measured keeps their
@@ -94,12 +95,13 @@ class Record:
             self.person_contacts += 1
         elif pair is not None:
             self._violate(t, f"collision {pair}")
-        # exact mesh distances cost ~30 ms for all pairs: all of them every `CLEARANCE_PERIOD_S`,
-        # in between the pairs that were near at the last pass
+        # exact mesh distances cost ~30 ms for all pairs: every `CLEARANCE_PERIOD_S` those of the
+        # pairs the bounds cannot place beyond `NEAR_M` (and the smallest of all), in between
+        # the pairs that were near at the last pass
         if t >= self._next_full:
-            d = m.distances(x)
-            self._near = np.flatnonzero(d < NEAR_M)
-            self._near_d = d[self._near]
+            near = batched_validity(system).near_pairs(x, NEAR_M)
+            self._near, self._near_d = near.pair_indices, near.distances_m.copy()  # updated below
+            d = np.array([near.min_distance_m])
             self._robot_at = x[:6].copy()
             self._next_full = t + CLEARANCE_PERIOD_S
         elif self._near.size:

@@ -26,6 +26,8 @@ import numpy as np
 
 from planners.result import Certification, certify_path, densify_path
 from toolkit import CoupledSystem
+from toolkit.limits import first_joint_outside
+from toolkit.model import LIMIT_SLACK_RAD
 from toolkit.physics.shoulder import ShoulderAngles
 
 RECONNECT_OFFSETS: tuple[int, ...] = (0, 3, 8, 15, 30)  # waypoints past the nearest one tried
@@ -84,7 +86,7 @@ def certify_correction(
     for i, x in enumerate(path):
         err = system.constraint.error(x)
         worst_p, worst_r = max(worst_p, err.pos_m), max(worst_r, err.rot_rad)
-        if np.any(x[:6] < m.x_lower[:6] - 1e-9) or np.any(x[:6] > m.x_upper[:6] + 1e-9):
+        if first_joint_outside(x[:6], m.x_lower[:6], m.x_upper[:6], LIMIT_SLACK_RAD) >= 0:
             reason = f"waypoint {i}: a robot joint outside its limits"
         elif err.pos_m > pos_cap or err.rot_rad > rot_cap:
             reason = f"waypoint {i}: contact residual {err.pos_m:.2e} m grows"

@@ -25,6 +25,9 @@ from planners.timing import (
 )
 from toolkit import CoupledSystem, TimingError
 from toolkit.batched_validity import batched_validity
+from toolkit.limits import first_joint_outside
+from toolkit.model import LIMIT_SLACK_RAD
+from toolkit.validity import limits_reason
 
 # samples up to this many are checked by the one-state test, more in one batch (the batched
 # test's fixed cost, about 1 ms, is some ten one-state tests; both give the same verdicts)
@@ -55,8 +58,9 @@ def _first_invalid(system: CoupledSystem, traj: Trajectory) -> tuple[float, str]
     sample (a spline's overshoot past a waypoint at a limit lasts a few samples), the whole
     validity test wherever a joint has moved half a step bound."""
     m = system.model
-    out = (traj.positions < m.x_lower - 1e-9) | (traj.positions > m.x_upper + 1e-9)
-    first_out = int(np.argmax(out.any(axis=1))) if out.any() else len(traj.times_s)
+    joint_out = first_joint_outside(traj.positions, m.x_lower, m.x_upper, LIMIT_SLACK_RAD)
+    rows_out = np.flatnonzero(joint_out >= 0)
+    first_out = int(rows_out[0]) if rows_out.size else len(traj.times_s)
     step = system.scene.tolerances.max_step_rad
     idx = check_indices(traj, 0.5 * step)
     first_bad, why = len(traj.times_s), ""
@@ -72,8 +76,7 @@ def _first_invalid(system: CoupledSystem, traj: Trajectory) -> tuple[float, str]
             k = int(np.argmin(batch.valid))
             first_bad, why = int(idx[k]), str(batch.reason[k])
     if first_out < first_bad:
-        j = int(np.argmax(out[first_out]))
-        return float(traj.times_s[first_out]), "robot_limits" if j < 6 else "human_rom"
+        return float(traj.times_s[first_out]), limits_reason(int(joint_out[first_out]))
     if first_bad < len(traj.times_s):
         return float(traj.times_s[first_bad]), why
     return None
