@@ -203,6 +203,13 @@ class WiperModel:
         objects = self.geometry.geometryObjects
         self._local_centres = np.array([np.asarray(o.geometry.aabb_center) for o in objects])
         self._radii = np.array([o.geometry.aabb_radius for o in objects])
+        # the self pairs as arrays, for their bounding spheres all at once
+        pairs = np.array(self.self_pairs, dtype=int).reshape(-1, 2)
+        self._pair_a, self._pair_b = pairs[:, 0], pairs[:, 1]
+        self._pair_tool = np.array(
+            [self.parts[a] in TOOL_PARTS or self.parts[b] in TOOL_PARTS for a, b in pairs], bool
+        )
+        self._pair_radii = self._radii[self._pair_a] + self._radii[self._pair_b]
         self._pad = self.parts.index("pad_link")
         self.frame_pad = self.model.getFrameId(PAD_FRAME)
         self.lower = self.model.lowerPositionLimit.copy()
@@ -300,8 +307,9 @@ class WiperModel:
         objects = self.geometry.geometryObjects
         oMg = self.geometry_data.oMg
         placements = [(M.rotation, M.translation) for M in oMg]
-        centres = np.array(
-            [R @ c + t for (R, t), c in zip(placements, self._local_centres, strict=True)]
+        rotations = np.array([R for R, _ in placements])
+        centres = np.einsum("nij,nj->ni", rotations, self._local_centres) + np.array(
+            [t for _, t in placements]
         )
         # bounding spheres that meet (or come within the margin): (objects, scene objects)
         gaps = np.sqrt(((centres[:, None, :] - scene.centres_m[None, :, :]) ** 2).sum(axis=2))
@@ -310,9 +318,8 @@ class WiperModel:
             on = scene.skin if skin is True else np.array([o == skin for o in scene.owners])
             meet[self._pad] &= ~on
         placed: dict[int, coal.Transform3s] = {}
-        for i in reversed(range(len(objects))):  # the tool's parts last in the model
-            if not meet[i].any():
-                continue
+        for i in np.flatnonzero(meet.any(axis=1))[::-1]:  # the tool's parts last in the model
+            i = int(i)
             obj, part = objects[i], self.parts[i]
             if i not in placed:
                 placed[i] = coal.Transform3s(*placements[i])
@@ -331,12 +338,11 @@ class WiperModel:
                         return out
         # the wiper folded into itself: the robot's links run close by design (no margin), its
         # tool keeps the margin from them
-        for a, b in self.self_pairs:
-            tool = self.parts[a] in TOOL_PARTS or self.parts[b] in TOOL_PARTS
-            reach = self._radii[a] + self._radii[b] + (margin if tool else 0.0)
-            d = centres[a] - centres[b]
-            if d @ d > reach**2:
-                continue  # their bounding spheres apart
+        reach = self._pair_radii + np.where(self._pair_tool, margin, 0.0)
+        d = centres[self._pair_a] - centres[self._pair_b]
+        near = np.flatnonzero((d * d).sum(axis=1) <= reach**2)  # their bounding spheres meet
+        for k in near:
+            a, b, tool = int(self._pair_a[k]), int(self._pair_b[k]), bool(self._pair_tool[k])
             result.clear()
             for i in (a, b):
                 if i not in placed:
