@@ -150,6 +150,14 @@ def wiper_urdf(
     return "\n".join(parts)
 
 
+def _cross3(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``u x v`` of two 3-vectors, written out (numpy's cross costs more than the rest here;
+    the same products and differences, so the same bits)."""
+    return np.array(
+        (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
+    )
+
+
 def pad_frame(point_m: np.ndarray, normal: np.ndarray, along: np.ndarray) -> np.ndarray:
     """4x4 world pose of the pad's face on ``point_m`` [m]: its z axis along ``-normal`` (the
     skin's outward normal), its x axis along ``along`` (made normal to z)."""
@@ -159,11 +167,7 @@ def pad_frame(point_m: np.ndarray, normal: np.ndarray, along: np.ndarray) -> np.
     x = x / math.sqrt(x @ x)
     T = np.eye(4)
     T[:3, 0], T[:3, 2] = x, z
-    T[:3, 1] = (  # z x x, written out (numpy's cross costs more than the rest here)
-        z[1] * x[2] - z[2] * x[1],
-        z[2] * x[0] - z[0] * x[2],
-        z[0] * x[1] - z[1] * x[0],
-    )
+    T[:3, 1] = _cross3(z, x)
     T[:3, 3] = point_m
     return T
 
@@ -241,12 +245,13 @@ class WiperModel:
         z = -np.asarray(normal, dtype=float)
         z /= np.linalg.norm(z)
         helper = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
-        x0 = np.cross(helper, z)
+        x0 = _cross3(helper, z)
         x0 /= np.linalg.norm(x0)
+        y0 = _cross3(z, x0)
         found = []
         for k in range(rolls):
             a = 2.0 * math.pi * k / rolls
-            along = math.cos(a) * x0 + math.sin(a) * np.cross(z, x0)
+            along = math.cos(a) * x0 + math.sin(a) * y0
             sol = self.ik.nearest(pad_frame(point_m, normal, along), seed)
             if sol is not None:
                 found.append((sol.distance_rad, sol.q))
