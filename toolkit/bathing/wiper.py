@@ -323,24 +323,23 @@ class WiperModel:
             on = scene.skin if skin is True else np.array([o == skin for o in scene.owners])
             meet[self._pad] &= ~on
         placed: dict[int, coal.Transform3s] = {}
-        for i in np.flatnonzero(meet.any(axis=1))[::-1]:  # the tool's parts last in the model
-            i = int(i)
+        rows, cols = np.nonzero(meet[::-1])  # the tool's parts (last in the model) first
+        wiped = skin if isinstance(skin, str) else near_skin
+        for i, j in zip((len(objects) - 1 - rows).tolist(), cols.tolist(), strict=True):
             obj, part = objects[i], self.parts[i]
             if i not in placed:
                 placed[i] = coal.Transform3s(*placements[i])
-            for j in np.flatnonzero(meet[i]):
-                result.clear()
-                geometry, T = scene.geometries[j], scene.transforms[j]
-                # on a stroke the plate is the pad's thickness off the skin, by design
-                face = (skin or near_skin) and part in ("plate", "pad_link") and scene.skin[j]
-                wiped = skin if isinstance(skin, str) else near_skin
-                if face and isinstance(wiped, str):  # the other segment: kept at the margin
-                    face = scene.owners[j] == wiped
-                req = touching if face else request
-                if coal.collide(obj.geometry, placed[i], geometry, T, req, result):
-                    out.append(WiperCollision(part, scene.owners[j]))
-                    if first:
-                        return out
+            result.clear()
+            geometry, T = scene.geometries[j], scene.transforms[j]
+            # on a stroke the plate is the pad's thickness off the skin, by design
+            face = (skin or near_skin) and part in ("plate", "pad_link") and scene.skin[j]
+            if face and isinstance(wiped, str):  # the other segment: kept at the margin
+                face = scene.owners[j] == wiped
+            req = touching if face else request
+            if coal.collide(obj.geometry, placed[i], geometry, T, req, result):
+                out.append(WiperCollision(part, scene.owners[j]))
+                if first:
+                    return out
         # the wiper folded into itself: the robot's links run close by design (no margin), its
         # tool keeps the margin from them
         reach = self._pair_radii + np.where(self._pair_tool, margin, 0.0)
