@@ -94,6 +94,25 @@ def test_nearest_is_nearest_in_limit_branch(system: CoupledSystem) -> None:
         assert sol.distance_rad == pytest.approx(best, abs=1e-12)
 
 
+def test_nearest_each_is_nearest_of_each_pose(system: CoupledSystem) -> None:
+    """The batch gives, pose by pose, what `nearest` gives alone (out-of-reach poses: None)."""
+    ik = system.ik
+    poses = [_fk(system, q).homogeneous for q in _configs(seed=3)[:12]]
+    far = np.eye(4)
+    far[:3, 3] = [5.0, 0.0, 0.0]  # out of the UR5's reach
+    poses.insert(4, far)
+    seed = np.random.default_rng(3).uniform(ik.lower, ik.upper)
+    got = ik.nearest_each(poses, seed)
+    assert len(got) == len(poses) and got[4] is None
+    for T, sol in zip(poses, got, strict=True):
+        ref = ik.nearest(T, seed)
+        assert (sol is None) == (ref is None)
+        if ref is not None:
+            np.testing.assert_array_equal(sol.q, ref.q)
+            assert sol.distance_rad == ref.distance_rad
+    assert ik.nearest_each([far], seed) == [None]
+
+
 # A tool pose in ur_analytic_ik's base frame (met by a lattice search, supine goal seed 4) for
 # which the library drops a solution that does not reproduce it and prints a warning on stdout.
 WARNING_POSE = np.array(

@@ -137,6 +137,41 @@ class RobotIK:
         out = np.asarray(sols, dtype=float).reshape(-1, 6)
         return out[np.all(np.isfinite(out), axis=1)]
 
+    def nearest_each(
+        self, T_world_grasps: list[np.ndarray], seed: np.ndarray
+    ) -> list[RobotIKSolution | None]:
+        """`nearest` of each pose (4x4) for one ``seed``, the same solutions, with one
+        redirection of standard output and one unwrapping for all of them."""
+        libs = [
+            np.ascontiguousarray(
+                _UR_BASE_TO_PIN_BASE @ (self._T_base_world @ T @ self._T_grasp_tool)
+            )
+            for T in T_world_grasps
+        ]
+        with quiet_stdout():
+            sols = [ur_analytic_ik.ur5.inverse_kinematics(T) for T in libs]
+        blocks = [
+            np.asarray(b, dtype=float).reshape(-1, 6) if b else np.empty((0, 6)) for b in sols
+        ]
+        blocks = [b[np.all(np.isfinite(b), axis=1)] for b in blocks]
+        counts = [len(b) for b in blocks]
+        if not sum(counts):
+            return [None] * len(blocks)
+        q = self.unwrap_to_seed(np.concatenate(blocks), seed)
+        ok = np.all((q >= self.lower) & (q <= self.upper), axis=1)
+        d = np.abs(q - seed).max(axis=1)
+        out: list[RobotIKSolution | None] = []
+        start = 0
+        for n in counts:
+            rows = np.flatnonzero(ok[start : start + n]) + start
+            start += n
+            if not rows.size:
+                out.append(None)
+                continue
+            k = int(rows[np.argmin(d[rows])])
+            out.append(RobotIKSolution(q[k].copy(), float(d[k])))
+        return out
+
     def unwrap_to_seed(self, branches: np.ndarray, seed: np.ndarray) -> np.ndarray:
         """Shift each angle by multiples of 2 pi toward ``seed``, staying within the limits."""
         q = branches + TWO_PI * np.round((seed - branches) / TWO_PI)

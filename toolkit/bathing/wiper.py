@@ -248,13 +248,11 @@ class WiperModel:
         x0 = _cross3(helper, z)
         x0 /= np.linalg.norm(x0)
         y0 = _cross3(z, x0)
-        found = []
+        frames = []
         for k in range(rolls):
             a = 2.0 * math.pi * k / rolls
-            along = math.cos(a) * x0 + math.sin(a) * y0
-            sol = self.ik.nearest(pad_frame(point_m, normal, along), seed)
-            if sol is not None:
-                found.append((sol.distance_rad, sol.q))
+            frames.append(pad_frame(point_m, normal, math.cos(a) * x0 + math.sin(a) * y0))
+        found = [(s.distance_rad, s.q) for s in self.ik.nearest_each(frames, seed) if s is not None]
         found.sort(key=lambda f: f[0])
         return [q for _, q in found]
 
