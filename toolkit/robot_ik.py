@@ -126,51 +126,31 @@ class RobotIK:
         ik._set_frames(T_world_base, T_grasp_tool, lower, upper)
         return ik
 
+    def _lib_pose(self, T_world_grasp: np.ndarray) -> np.ndarray:
+        """The tool pose in ``ur_analytic_ik``'s base frame (4x4, contiguous) for a world pose of
+        the grasp frame."""
+        T_base_tool = self._T_base_world @ T_world_grasp @ self._T_grasp_tool
+        return np.ascontiguousarray(_UR_BASE_TO_PIN_BASE @ T_base_tool)
+
     def branches(self, T_world_grasp: np.ndarray) -> np.ndarray:
         """All branches (k, 6) [rad], angles in (-pi, pi]; k = 0 when the pose is out of reach."""
-        T_base_tool = self._T_base_world @ T_world_grasp @ self._T_grasp_tool
-        T_lib = np.ascontiguousarray(_UR_BASE_TO_PIN_BASE @ T_base_tool)
+        T_lib = self._lib_pose(T_world_grasp)
         with quiet_stdout():
             sols = ur_analytic_ik.ur5.inverse_kinematics(T_lib)
-        if not sols:
-            return np.empty((0, 6))
-        out = np.asarray(sols, dtype=float).reshape(-1, 6)
-        return out[np.all(np.isfinite(out), axis=1)]
+        return _finite_branches(sols)
 
     def nearest_each(
         self, T_world_grasps: list[np.ndarray], seed: np.ndarray
     ) -> list[RobotIKSolution | None]:
         """`nearest` of each pose (4x4) for one ``seed``, the same solutions, with one
         redirection of standard output and one unwrapping for all of them."""
-        libs = [
-            np.ascontiguousarray(
-                _UR_BASE_TO_PIN_BASE @ (self._T_base_world @ T @ self._T_grasp_tool)
-            )
-            for T in T_world_grasps
-        ]
+        libs = [self._lib_pose(T) for T in T_world_grasps]
         with quiet_stdout():
             sols = [ur_analytic_ik.ur5.inverse_kinematics(T) for T in libs]
-        blocks = [
-            np.asarray(b, dtype=float).reshape(-1, 6) if b else np.empty((0, 6)) for b in sols
-        ]
-        blocks = [b[np.all(np.isfinite(b), axis=1)] for b in blocks]
-        counts = [len(b) for b in blocks]
-        if not sum(counts):
-            return [None] * len(blocks)
+        blocks = [_finite_branches(b) for b in sols]
         q = self.unwrap_to_seed(np.concatenate(blocks), seed)
-        ok = np.all((q >= self.lower) & (q <= self.upper), axis=1)
-        d = np.abs(q - seed).max(axis=1)
-        out: list[RobotIKSolution | None] = []
-        start = 0
-        for n in counts:
-            rows = np.flatnonzero(ok[start : start + n]) + start
-            start += n
-            if not rows.size:
-                out.append(None)
-                continue
-            k = int(rows[np.argmin(d[rows])])
-            out.append(RobotIKSolution(q[k].copy(), float(d[k])))
-        return out
+        ends = np.cumsum([len(b) for b in blocks])[:-1]
+        return [self._nearest_of(part, seed) for part in np.split(q, ends)]
 
     def unwrap_to_seed(self, branches: np.ndarray, seed: np.ndarray) -> np.ndarray:
         """Shift each angle by multiples of 2 pi toward ``seed``, staying within the limits."""
@@ -203,11 +183,21 @@ class RobotIK:
         b = self.branches(T_world_grasp) if branches is None else branches
         if b.shape[0] == 0:
             return None
-        q = self.unwrap_to_seed(b, seed)
-        ok = np.all((q >= self.lower) & (q <= self.upper), axis=1)
-        if not ok.any():
+        return self._nearest_of(self.unwrap_to_seed(b, seed), seed)
+
+    def _nearest_of(self, q: np.ndarray, seed: np.ndarray) -> RobotIKSolution | None:
+        """Of branches ``q`` (k, 6) unwrapped to ``seed``, the in-limit one nearest it."""
+        q = q[np.all((q >= self.lower) & (q <= self.upper), axis=1)]
+        if not len(q):
             return None
-        q = q[ok]
         d = np.abs(q - seed).max(axis=1)
         k = int(np.argmin(d))
         return RobotIKSolution(q[k].copy(), float(d[k]))
+
+
+def _finite_branches(sols: list) -> np.ndarray:
+    """``ur_analytic_ik``'s solutions as (k, 6) [rad], those with a NaN or infinity left out."""
+    if not len(sols):
+        return np.empty((0, 6))
+    out = np.asarray(sols, dtype=float).reshape(-1, 6)
+    return out[np.all(np.isfinite(out), axis=1)]
