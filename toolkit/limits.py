@@ -1,8 +1,9 @@
 """The joint-limit test: the first joint of a state (or of each of a batch) outside its limits.
 
-One comparison for every place that tests limits: the boundary check of a state
+One comparison for the places that test a whole state's limits: the boundary check of a state
 (`CoupledModel.check_state`), the one-state and batched validity tests, timed paths and
-corrections. A NaN compares as inside (NaN states are refused before, by `finite_state`).
+corrections (a robot's own limits, as the wiper's or the IK's, are tested where they are).
+A NaN compares as inside (NaN states are refused before, by `finite_state`).
 """
 
 from __future__ import annotations
