@@ -748,25 +748,32 @@ def test_a_slip_repair_waits_for_the_reconnection_not_for_the_whole_plan(monkeyp
 
 def test_a_held_robot_keeps_bearing_the_load_of_a_person_pushing(monkeypatch) -> None:
     """Seated goal seed 0 resisting with 20 N m near the shoulder's gimbal: the monitor holds
-    as the shoulder is pushed past its range. Holding (and braking, and tracking again) from
-    the robot's position plus its target's lead keeps the load; a target at the bare position
-    lets go of it and the person pushes the shoulder further out (measured: 7.7 against
-    5.8 mrad)."""
+    as the shoulder is pushed past its range. Holding from the robot's position plus its
+    target's lead keeps the load; a target at the bare position lets go of it and the person
+    pushes the robot on while it is held (measured: 1.6 against 9.8 mrad of its largest joint
+    motion over the hold). The robot's own joints are the measure: the shoulder's excess past
+    its range is read at the gimbal, where it turns with every reading of the angles."""
     import planners.execution.executor as executor
 
     system = _with(_condition("seated", "resistance 20 N m"), task_time_limit_s=5.2)
     goal = sample_goal(system, np.random.default_rng(0), reference=system.rest_state())
 
-    def run():
-        return execute(system, system.rest_state(), goal, seed=0, disturbance="resist")
+    def pushed_while_held_rad() -> float:
+        """The robot's largest joint motion [rad] from its first hold to the monitor's next
+        action (the repair that ends it)."""
+        e = execute(system, system.rest_state(), goal, seed=0, disturbance="resist")
+        assert e.peak_grasp_force_n < system.scene.physics.max_grasp_force_n
+        k = next(i for i, ev in enumerate(e.events) if ev.action == HOLD)
+        t = np.asarray(e.executed_times_s)
+        held = (t >= e.events[k].time_s) & (t <= e.events[k + 1].time_s)
+        robot = np.asarray(e.executed_states)[held, :6]
+        assert len(robot) >= 3  # the hold lasted ticks
+        return float(np.abs(robot - robot[0]).max())
 
-    kept = run()
-    assert kept.holds >= 1
+    kept = pushed_while_held_rad()
     monkeypatch.setattr(executor, "HOLD_LEAD_RAD", 0.0)
-    let_go = run()
-    assert let_go.holds >= 1
-    assert kept.max_rom_overshoot_rad < 0.8 * let_go.max_rom_overshoot_rad
-    assert kept.peak_grasp_force_n < system.scene.physics.max_grasp_force_n
+    let_go = pushed_while_held_rad()
+    assert kept < 0.5 * let_go, (kept, let_go)
 
 
 def test_a_robot_behind_its_schedule_on_the_path_is_on_the_plan(monkeypatch) -> None:

@@ -93,6 +93,23 @@ def _locate(resource: str, key: str) -> tuple[Path, Path]:
     raise SceneError(f"{rel!r} is not a file of distribution {dist_name!r}", key=key)
 
 
+# coal's loader that keeps each mesh file's BVH after its first load (reloaded if the file
+# changes): every model of a process shares the robot's meshes, which are never modified, and a
+# model's geometry is built in about 1 ms instead of about 20
+_MESH_LOADER = coal.CachedMeshLoader()
+
+
+def collision_geometry(model: pin.Model, urdf_text: str, res: RobotResources) -> pin.GeometryModel:
+    """The collision geometry a URDF declares for ``model``, its meshes loaded once per process."""
+    return pin.buildGeomFromUrdfString(
+        model,
+        urdf_text,
+        pin.COLLISION,
+        package_dirs=[str(res.package_dir)],
+        mesh_loader=_MESH_LOADER,
+    )
+
+
 @cache
 def robot_resources(urdf: str, srdf: str) -> RobotResources:
     """Locate the robot URDF and SRDF of a scene through the installed package."""
@@ -386,9 +403,7 @@ class CoupledModel:
 
     # -- collision geometry ---------------------------------------------------------------------
     def _build_geometry(self, scene: Scene, res: RobotResources) -> None:
-        gm = pin.buildGeomFromUrdfString(
-            self.model, self.urdf_text, pin.COLLISION, package_dirs=[str(res.package_dir)]
-        )
+        gm = collision_geometry(self.model, self.urdf_text, res)
         owner: dict[int, str] = {}
         keep = pin.GeometryModel()
         capsules = {obstacle_link(o): o for o in scene.obstacles if o.shape == "capsule"}

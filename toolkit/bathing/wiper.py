@@ -27,7 +27,13 @@ import pinocchio as pin
 from toolkit.bathing.task import BathingTask
 from toolkit.errors import SceneError
 from toolkit.human_arm import origin_xml
-from toolkit.model import ROBOT_TOOL_FRAME, CoupledModel, rename_meshes, robot_resources
+from toolkit.model import (
+    ROBOT_TOOL_FRAME,
+    CoupledModel,
+    collision_geometry,
+    rename_meshes,
+    robot_resources,
+)
 from toolkit.robot_ik import RobotIK
 from toolkit.scene import Scene
 
@@ -185,9 +191,7 @@ class WiperModel:
         self.urdf_text = wiper_urdf(scene, task)
         self.model = pin.buildModelFromXML(self.urdf_text)
         self.data = self.model.createData()
-        self.geometry = pin.buildGeomFromUrdfString(
-            self.model, self.urdf_text, pin.COLLISION, package_dirs=[str(res.package_dir)]
-        )
+        self.geometry = collision_geometry(self.model, self.urdf_text, res)
         self.geometry_data = pin.GeometryData(self.geometry)
         _bound(self.geometry)
         self._bounded: set[int] = set()  # the scene models whose objects are bounded

@@ -25,6 +25,7 @@ REFINEMENT = (3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5)  # the regularisation's contin
 IN_RANGE_RAD = 2e-3  # angles in range that reproduce the orientation this well are the reading
 EXACT_RAD = 2e-5  # the continuation stops once the orientation is reproduced this well [rad]
 _REFINE_ITERATIONS = 4
+_DIAGONAL = np.diag_indices(3)
 _FALLBACK_STARTS = 8  # bounded solves tried again from the unbounded reading's equivalents
 # the directions `ShoulderAngles.range_error_within` turns along: the axes and the diagonals
 # (every direction is within 36.2 degrees of one of them)
@@ -194,30 +195,36 @@ class ShoulderAngles:
             for _ in range(iterations):
                 err, J = self._error(q, target)
                 grad = J.T @ err - lam2 * (q - ref)
-                H = J.T @ J + lam2 * np.eye(3)
-                free = np.ones(3, dtype=bool)
-                if lo is not None:
-                    for _ in range(3):
-                        step = np.zeros(3)
-                        step[free] = np.linalg.solve(H[np.ix_(free, free)], grad[free])
+                H = J.T @ J
+                H[_DIAGONAL] += lam2
+                step = np.linalg.solve(H, grad)
+                if lo is not None:  # at most two rounds of freezing joints at their bounds
+                    free = np.ones(3, dtype=bool)
+                    for round_ in range(3):
                         out = free & (((q <= lo) & (step < 0)) | ((q >= hi) & (step > 0)))
-                        if not out.any() or free.sum() == out.sum():
+                        if not out.any() or free.sum() == out.sum() or round_ == 2:
                             break
                         free &= ~out
-                else:
-                    step = np.linalg.solve(H, grad)
+                        step = np.zeros(3)
+                        step[free] = np.linalg.solve(H[np.ix_(free, free)], grad[free])
                 q = q + step if lo is None else np.clip(q + step, lo, hi)
                 if np.abs(step).max() < 1e-12:
                     break
         return q
 
     def _error(self, q: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Orientation error of angles ``q`` to ``target`` (3,) and its Jacobian (3, 3)."""
-        R = self.rotation(q)
-        err = pin.log3(R.T @ target)
-        J = np.empty((3, 3))  # body-frame Jacobian of the orientation
-        for k in range(3):
-            dq = np.zeros(3)
-            dq[k] = 1e-7
-            J[:, k] = pin.log3(R.T @ self.rotation(q + dq)) / 1e-7
-        return err, J
+        """Orientation error of angles ``q`` to ``target`` (3,) and its Jacobian (3, 3).
+
+        The Jacobian is the body-frame one of the orientation: with R = F0 E0 F1 E1 F2 E2 (the
+        fixed placements F and the hinges' rotations E), turning hinge k turns the upper arm
+        about its axis seen from the end, M_k^T a_k, with M_k the product after E_k."""
+        rotations = [
+            fixed @ pin.exp3(axis * qk)
+            for fixed, axis, qk in zip(self._fixed, self._axes, q, strict=True)
+        ]
+        J = np.empty((3, 3))
+        after = np.eye(3)  # M_k: the product of the factors after hinge k's rotation
+        for k in (2, 1, 0):
+            J[:, k] = after.T @ self._axes[k]
+            after = rotations[k] @ after
+        return pin.log3(after.T @ target), J
