@@ -316,7 +316,17 @@ def test_the_integral_action_does_not_wind_up_against_a_push(supine) -> None:
     assert wound > 3.0 * frozen, (wound, frozen)
 
 
-def test_the_shoulder_nearest_inside_its_range_agrees_with_a_second_solver(supine) -> None:
+@pytest.mark.parametrize(
+    "reading",
+    [
+        "rotation 0.3 rad below its range",
+        # flexion 0.2 rad below and rotation 0.22 above at the gimbal (a resisted seated run):
+        # sliding along the singular direction puts neither inside; the nearest is 2.05 mrad
+        # away, where the slide's corner alone had found 3.65
+        "flexion below and rotation above",
+    ],
+)
+def test_the_shoulder_nearest_inside_its_range_agrees_with_a_second_solver(supine, reading) -> None:
     """Near the shoulder's gimbal, an orientation a few milliradians out of range can read as
     angles a tenth of a radian out along the singular direction: clipping them turns the arm
     far, the nearest in-range angles do not. Checked against SciPy's bounded minimiser from
@@ -328,7 +338,10 @@ def test_the_shoulder_nearest_inside_its_range_agrees_with_a_second_solver(supin
     m = supine.model
     lo, hi = m.x_lower[6:9], m.x_upper[6:9]
     sh = ShoulderAngles(m.tree)
-    out = np.array([0.5, np.pi / 2 + 0.01, lo[2] - 0.3])  # external rotation 0.3 rad below
+    out = {
+        "rotation 0.3 rad below its range": np.array([0.5, np.pi / 2 + 0.01, lo[2] - 0.3]),
+        "flexion below and rotation above": np.array([-1.24935809, 1.55435667, 1.79462077]),
+    }[reading]
     target = sh.rotation(out)
     q, err = sh.nearest_inside(out, lo, hi)
     assert np.all(q >= lo - 1e-12) and np.all(q <= hi + 1e-12)
@@ -962,3 +975,25 @@ def test_a_correction_leaves_a_contact_the_state_was_pushed_into(supine) -> None
     deeper = np.r_[q, pushed[6:] + step]
     assert m.distances(deeper, [k])[0] < m.distances(pushed, [k])[0]
     assert "deeper" in certify_correction(supine, np.stack([pushed, deeper])).reason
+
+
+def test_the_context_cache_lets_a_system_go() -> None:
+    """`execution_context` keeps a system's context while the system lives, and no longer: the
+    cache holds the system weakly (a context holding its system as the cache's value kept every
+    system alive)."""
+    import gc
+    import weakref
+
+    from planners.execution.context import execution_context
+
+    system = CoupledSystem("supine")
+    first = execution_context(system)
+    again = execution_context(system)
+    assert again.system is system and again.planning is first.planning  # cached, not rebuilt
+    assert again.physics is first.physics
+    moved = first.with_grasp_distance(first.grasp_distance_m + 0.01)
+    assert again.with_grasp_distance(first.grasp_distance_m + 0.01) is moved  # variants shared
+    gone = weakref.ref(system)
+    del system, first, again, moved
+    gc.collect()
+    assert gone() is None

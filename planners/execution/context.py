@@ -132,15 +132,51 @@ def _share_collision_geometry(source: CoupledSystem, target: CoupledSystem) -> N
     share_batched_validity(source, target)  # its bounds, tables and witnesses too
 
 
-_CONTEXTS: weakref.WeakKeyDictionary[CoupledSystem, ExecutionContext] = weakref.WeakKeyDictionary()
+@dataclass(frozen=True)
+class _Parts:
+    """What `execution_context` keeps of a system's context: every part but the system itself
+    (None where a part is the system), so that the cache, keyed weakly by the system, does not
+    keep it alive; the moved-grasp variants are shared by every context rebuilt from it."""
+
+    planning: CoupledSystem | None
+    fallbacks: tuple[CoupledSystem | None, ...]
+    physics: PhysicsModel
+    variants: dict[int, ExecutionContext]
+
+    @classmethod
+    def of(cls, ctx: ExecutionContext) -> _Parts:
+        def part(s: CoupledSystem) -> CoupledSystem | None:
+            return None if s is ctx.system else s
+
+        fallbacks = tuple(part(f) for f in ctx.fallbacks)
+        return cls(part(ctx.planning), fallbacks, ctx.physics, ctx._variants)
+
+    def context(self, system: CoupledSystem) -> ExecutionContext:
+        def whole(s: CoupledSystem | None) -> CoupledSystem:
+            return system if s is None else s
+
+        return ExecutionContext(
+            system,
+            whole(self.planning),
+            tuple(whole(f) for f in self.fallbacks),
+            self.physics,
+            system.scene.grasp.distance_from_elbow_m,
+            self.variants,
+        )
+
+
+_CONTEXTS: weakref.WeakKeyDictionary[CoupledSystem, _Parts] = weakref.WeakKeyDictionary()
 
 
 def execution_context(system: CoupledSystem | ExecutionContext) -> ExecutionContext:
-    """The context of ``system``, built on first use and kept while the system lives."""
+    """The context of ``system``, built on first use and kept while the system lives (the
+    cache holds the system weakly: a system no longer used elsewhere is freed, its context
+    with it)."""
     if isinstance(system, ExecutionContext):
         return system
-    ctx = _CONTEXTS.get(system)
-    if ctx is None:
+    parts = _CONTEXTS.get(system)
+    if parts is None:
         ctx = ExecutionContext.of(system)
-        _CONTEXTS[system] = ctx
-    return ctx
+        _CONTEXTS[system] = _Parts.of(ctx)
+        return ctx
+    return parts.context(system)

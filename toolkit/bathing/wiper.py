@@ -15,6 +15,7 @@ arm), the pad against everything but the arm's skin, where it is meant to be.
 from __future__ import annotations
 
 import math
+import weakref
 import xml.etree.ElementTree as ET
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -194,7 +195,9 @@ class WiperModel:
         self.geometry = collision_geometry(self.model, self.urdf_text, res)
         self.geometry_data = pin.GeometryData(self.geometry)
         _bound(self.geometry)
-        self._bounded: set[int] = set()  # the scene models whose objects are bounded
+        # the scene models whose objects are bounded (held weakly: a freed model's id can be
+        # a new model's)
+        self._bounded: weakref.WeakSet[CoupledModel] = weakref.WeakSet()
         self.parts = [
             self.model.frames[o.parentFrame].name.removeprefix(PREFIX)
             for o in self.geometry.geometryObjects
@@ -263,9 +266,9 @@ class WiperModel:
     def scene_at(self, scene_model: CoupledModel, x: np.ndarray) -> SceneAt:
         """The scene's collision objects placed at the holder-and-arm state ``x`` (10), for
         `collisions` at many wiper states."""
-        if id(scene_model) not in self._bounded:
+        if scene_model not in self._bounded:
             _bound(scene_model.geom_model)
-            self._bounded.add(id(scene_model))
+            self._bounded.add(scene_model)
         m = scene_model
         m.forward(x)
         pin.updateGeometryPlacements(m.model, m.data, m.geom_model, m.geom_data, m.q_from_x(x))

@@ -27,6 +27,11 @@ EXACT_RAD = 2e-5  # the continuation stops once the orientation is reproduced th
 _REFINE_ITERATIONS = 4
 _DIAGONAL = np.diag_indices(3)
 _FALLBACK_STARTS = 8  # bounded solves tried again from the unbounded reading's equivalents
+# and from the in-range orientations of a grid over the box nearest the target: this many of
+# `_GRID_POINTS` per angle (where flexion and rotation are both past their bounds at the gimbal,
+# the equivalents' slide ends in a corner whose solve stops up to 10 mrad short of the nearest)
+_GRID_STARTS = 4
+_GRID_POINTS = 9
 # the directions `ShoulderAngles.range_error_within` turns along: the axes and the diagonals
 # (every direction is within 36.2 degrees of one of them)
 PROBE_DIRECTIONS = np.vstack(
@@ -50,6 +55,7 @@ class ShoulderAngles:
         self._fixed = [np.eye(3)] + [np.asarray(tree.placements[j][:3, :3]) for j in joints[1:]]
         self._axes = [np.asarray(tree.axes[j]) for j in joints]
         self.range_error_rad = 0.0  # of the last bounded `angles` call [rad]
+        self._grid: tuple[tuple[float, ...], np.ndarray, np.ndarray] | None = None
 
     def rotation(self, angles_rad: np.ndarray) -> np.ndarray:
         """The upper arm's orientation in the torso frame (3, 3)."""
@@ -156,7 +162,8 @@ class ShoulderAngles:
         if err <= IN_RANGE_RAD:
             return q, err, None
         free = self._solve(target, ref, None, None)
-        for start in self._starts_inside(target, free, lo, hi)[:_FALLBACK_STARTS]:
+        starts = self._starts_inside(target, free, lo, hi)[:_FALLBACK_STARTS]
+        for start in [*starts, *self._grid_starts(target, lo, hi)]:
             other = self._solve(target, start, lo, hi)
             other_err = float(np.linalg.norm(self._error(other, target)[0]))
             if other_err < err:
@@ -181,6 +188,31 @@ class ShoulderAngles:
             scored.append((float(np.linalg.norm(pin.log3(self.rotation(start).T @ target))), start))
         scored.sort(key=lambda c: c[0])
         return [c[1] for c in scored]
+
+    def _grid_starts(self, target, lo, hi) -> np.ndarray:
+        """The `_GRID_STARTS` angles of a regular grid over the box whose orientations are
+        nearest ``target`` (the grid's rotations are built once per box)."""
+        box = (*lo.tolist(), *hi.tolist())
+        if self._grid is None or self._grid[0] != box:
+            axes = [np.linspace(a, b, _GRID_POINTS) for a, b in zip(lo, hi, strict=True)]
+            grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+            self._grid = (box, grid, self._rotations(grid))
+        _, grid, rotations = self._grid
+        # the rotation angle between two orientations falls as the trace of R^T T rises
+        trace = np.einsum("nij,ij->n", rotations, target)
+        return grid[np.argsort(-trace, kind="stable")[:_GRID_STARTS]]
+
+    def _rotations(self, angles_rad: np.ndarray) -> np.ndarray:
+        """`rotation` of each row of ``angles_rad`` (n, 3): (n, 3, 3), by Rodrigues' formula."""
+        R = np.broadcast_to(np.eye(3), (len(angles_rad), 3, 3))
+        for k, (fixed, axis) in enumerate(zip(self._fixed, self._axes, strict=True)):
+            q = angles_rad[:, k, None, None]
+            skew = np.array(
+                [[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]]
+            )
+            turn = np.eye(3) + np.sin(q) * skew + (1.0 - np.cos(q)) * (skew @ skew)
+            R = R @ fixed @ turn
+        return R
 
     def _solve(self, target, ref, lo, hi) -> np.ndarray:
         """Regularised Gauss-Newton toward ``target`` from ``ref``, in the box if given (an
