@@ -180,6 +180,43 @@ def test_a_reachable_pose_touches_nothing_but_the_skin_under_the_pad(wiper, supi
                 assert d > 0.0, (part, other)
 
 
+def test_the_batched_check_places_as_pinocchio_and_drops_only_pairs_coal_finds_apart(
+    wiper, supine, targets
+) -> None:
+    """Pad poses on every target (all rolls) and random states: the parts placed on stacked
+    rows are where Pinocchio places them; every part and scene object coal finds within the
+    wiper's clearance passes the bounding stage (spheres against the boxes and capsules
+    themselves); and the batched first free pose of each target is the one-by-one check's."""
+    x = supine.rest_state()
+    positions, normals = targets_in_world(supine.model, x, targets)
+    poses = wiper.poses_on_each(positions, normals, 8, wiper.rest)
+    rng = np.random.default_rng(5)
+    Q = np.vstack([np.vstack([p for p in poses if p])[::20], rng.uniform(-2, 2, (8, 6))])
+    rotations, translations = wiper.object_poses(Q)
+    scene = wiper.scene_at(supine.model, x)
+    _, meet, _ = wiper._spheres(rotations, translations, scene, wiper.clearance_m)
+    assert len(scene.box_columns) and len(scene.capsule_columns)
+    for k, q in enumerate(Q):
+        g = wiper.geometry_data
+        pin.updateGeometryPlacements(wiper.model, wiper.data, wiper.geometry, g, q)
+        for i, M in enumerate(g.oMg):
+            assert np.allclose(rotations[k, i], M.rotation, atol=1e-12)
+            assert np.allclose(translations[k, i], M.translation, atol=1e-12)
+        parts = {p: i for i, p in enumerate(wiper.parts)}
+        owners = {o: j for j, o in enumerate(scene.owners)}
+        for part, other, d in _coal_distances(wiper, supine, q):
+            if d <= wiper.clearance_m:
+                assert meet[k, parts[part], owners[other]], (k, part, other, d)
+    assert (~meet).any()  # the stage drops pairs
+    groups = [
+        (np.array(p).reshape(-1, 6), link) for p, link in zip(poses, targets.links, strict=True)
+    ]
+    for (Qi, link), (free, hits) in zip(groups, wiper.first_free_each(groups, scene), strict=True):
+        one = [wiper.collisions(q, scene, first=True, skin=link) for q in Qi]
+        assert free == next((k for k, h in enumerate(one) if not h), -1)
+        assert hits == (one[0] if len(one) and one[0] else [])
+
+
 def test_a_pad_pushed_into_the_bed_is_a_collision(wiper, supine, targets, reach) -> None:
     """The first reachable pose, moved 5 cm down into the bed by IK: the bed is named."""
     i = int(np.flatnonzero(reach.reachable)[0])

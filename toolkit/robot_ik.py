@@ -140,11 +140,16 @@ class RobotIK:
         return _finite_branches(sols)
 
     def nearest_each(
-        self, T_world_grasps: list[np.ndarray], seed: np.ndarray
+        self, T_world_grasps: list[np.ndarray] | np.ndarray, seed: np.ndarray
     ) -> list[RobotIKSolution | None]:
         """`nearest` of each pose (4x4) for one ``seed``, the same solutions, with one
         redirection of standard output and one unwrapping for all of them."""
-        libs = [self._lib_pose(T) for T in T_world_grasps]
+        if not len(T_world_grasps):
+            return []
+        # the same products as `_lib_pose`, on the stacked poses (the same bits)
+        libs = _UR_BASE_TO_PIN_BASE @ (
+            self._T_base_world @ np.asarray(T_world_grasps, dtype=float) @ self._T_grasp_tool
+        )
         with quiet_stdout():
             sols = [ur_analytic_ik.ur5.inverse_kinematics(T) for T in libs]
         blocks = [_finite_branches(b) for b in sols]

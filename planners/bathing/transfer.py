@@ -34,7 +34,8 @@ def _line(a: np.ndarray, b: np.ndarray, step_rad: float) -> np.ndarray:
 
 
 def _line_free(wiper, scene, a, b, step_rad) -> bool:
-    return all(_free(wiper, scene, q) for q in _line(a, b, step_rad)[:-1])
+    line = _line(a, b, step_rad)[:-1]
+    return wiper.leading_free(line, scene) == len(line)
 
 
 def _extend(wiper, scene, tree, parents, target, step_rad) -> int | None:
@@ -43,9 +44,8 @@ def _extend(wiper, scene, tree, parents, target, step_rad) -> int | None:
     nodes = np.array(tree)
     k = int(np.argmin(np.abs(nodes - target).max(axis=1)))
     last = None
-    for q in _line(nodes[k], target, step_rad):
-        if not _free(wiper, scene, q):
-            break
+    line = _line(nodes[k], target, step_rad)
+    for q in line[: wiper.leading_free(line, scene)]:
         tree.append(q)
         parents.append(k if last is None else last)
         last = len(tree) - 1

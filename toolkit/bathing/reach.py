@@ -66,20 +66,17 @@ def reach_targets(
     q = np.full((n, 6), np.nan)
     reasons = [""] * n
     scene = wiper.scene_at(model, x)
-    for i in np.flatnonzero(ask):
-        poses = wiper.poses_on(positions[i], normals[i], rolls, wiper.rest)
-        if not poses:
+    asked = np.flatnonzero(ask)
+    poses = wiper.poses_on_each(positions[asked], normals[asked], rolls, wiper.rest)
+    links = [targets.links[i] for i in asked]
+    groups = [(np.array(p).reshape(-1, 6), link) for p, link in zip(poses, links, strict=True)]
+    for i, p, (free, hits) in zip(asked, poses, wiper.first_free_each(groups, scene), strict=True):
+        if not p:
             reasons[i] = "no IK"
-            continue
-        for k, pose in enumerate(poses):
-            hits = wiper.collisions(pose, scene, first=True, skin=targets.links[i])
-            if not hits:
-                reachable[i], q[i] = True, pose
-                break
-            if k == 0:
-                reasons[i] = f"{hits[0].part} / {hits[0].other}"
-        if reachable[i]:
-            reasons[i] = ""
+        elif free >= 0:
+            reachable[i], q[i] = True, p[free]
+        else:
+            reasons[i] = f"{hits[0].part} / {hits[0].other}"
     for i in np.flatnonzero(~ask):
         reasons[i] = "not asked"
     return Reach(reachable, q, tuple(reasons), positions)

@@ -18,7 +18,7 @@ import math
 import weakref
 import xml.etree.ElementTree as ET
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import coal
@@ -27,6 +27,7 @@ import pinocchio as pin
 
 from toolkit.bathing.task import BathingTask
 from toolkit.errors import SceneError
+from toolkit.geometry.tree import KinematicTree
 from toolkit.human_arm import origin_xml
 from toolkit.model import (
     ROBOT_TOOL_FRAME,
@@ -62,6 +63,11 @@ class SceneAt:
         centres_m, radii_m: Per object, its bounding sphere's world centre (K, 3) and radius
             (K,) [m].
         skin: Per object, whether it is the arm's (K,).
+        box_columns: Which objects are boxes (B,), with their world rotations (B, 3, 3),
+            centres (B, 3) [m] and half sides (B, 3) [m]: a bounding sphere is tested against
+            the box itself (a bed's bounding sphere holds most of the room).
+        capsule_columns: Which objects are capsules (C,), with their axes' world end points
+            (C, 2, 3) [m] and radii (C,) [m]: tested the same way.
     """
 
     geometries: list
@@ -70,6 +76,13 @@ class SceneAt:
     centres_m: np.ndarray
     radii_m: np.ndarray
     skin: np.ndarray
+    box_columns: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=int))
+    box_rotations: np.ndarray = field(default_factory=lambda: np.empty((0, 3, 3)))
+    box_centres_m: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
+    box_half_m: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
+    capsule_columns: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=int))
+    capsule_ends_m: np.ndarray = field(default_factory=lambda: np.empty((0, 2, 3)))
+    capsule_radii_m: np.ndarray = field(default_factory=lambda: np.empty(0))
 
 
 def _centre(obj: pin.GeometryObject, placement: pin.SE3) -> np.ndarray:
@@ -179,6 +192,35 @@ def pad_frame(point_m: np.ndarray, normal: np.ndarray, along: np.ndarray) -> np.
     return T
 
 
+def _cross_rows(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``u x v`` row by row (n, 3), written out as `_cross3` is (the same bits)."""
+    return np.stack(
+        (
+            u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1],
+            u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2],
+            u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0],
+        ),
+        axis=1,
+    )
+
+
+def pad_frames(points_m: np.ndarray, normals: np.ndarray, along: np.ndarray) -> np.ndarray:
+    """`pad_frame` of each row (n, 3) of the three: (n, 4, 4), the same bits."""
+    z = -np.asarray(normals, dtype=float)
+    z = z / np.sqrt((z * z).sum(axis=1))[:, None]
+    along = np.asarray(along, dtype=float)
+    x = along - (along * z).sum(axis=1)[:, None] * z
+    x = x / np.sqrt((x * x).sum(axis=1))[:, None]
+    T = np.zeros((len(z), 4, 4))
+    T[:, :3, 0], T[:, :3, 1], T[:, :3, 2] = x, _cross_rows(z, x), z
+    T[:, :3, 3] = points_m
+    T[:, 3, 3] = 1.0
+    return T
+
+
+_FIRST_BATCH = 8  # states `WiperModel.leading_free` checks in its first batch
+
+
 class WiperModel:
     """The wiper of ``task`` in ``scene``: kinematics, IK for pad poses, collisions.
 
@@ -212,6 +254,25 @@ class WiperModel:
             if abs(joints[a] - joints[b]) >= 2
         ]
         objects = self.geometry.geometryObjects
+        # the kinematics of `object_poses`: each joint's axis as a cross-product matrix, each
+        # object's joint and placement on it
+        self._tree = KinematicTree.from_pinocchio(
+            self.model,
+            np.arange(self.model.nq),
+            self.model.lowerPositionLimit,
+            self.model.upperPositionLimit,
+        )
+        self._skews = [
+            np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+            for a in self._tree.axes
+        ]
+        self._object_joint = np.array([o.parentJoint for o in objects], dtype=int)
+        self._object_rotation = np.array([o.placement.rotation for o in objects])
+        self._object_translation = np.array([o.placement.translation for o in objects])
+        self._geometries = [o.geometry for o in objects]
+        self._face = [p in ("plate", "pad_link") for p in self.parts]  # the tool's face
+        self._requests: dict[float, coal.CollisionRequest] = {}
+        self._touching, self._result = coal.CollisionRequest(), coal.CollisionResult()
         self._local_centres = np.array([np.asarray(o.geometry.aabb_center) for o in objects])
         self._radii = np.array([o.geometry.aabb_radius for o in objects])
         # the self pairs as arrays, for their bounding spheres all at once
@@ -249,19 +310,37 @@ class WiperModel:
         """Joint angles (6) that put the pad's face on ``point_m`` [m] with its z axis along
         ``-normal`` (the skin's outward unit normal), at ``rolls`` rolls about the normal: for
         each roll the in-limit branch nearest ``seed``, nearest rolls first."""
-        z = -np.asarray(normal, dtype=float)
-        z /= np.linalg.norm(z)
-        helper = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
-        x0 = _cross3(helper, z)
-        x0 /= np.linalg.norm(x0)
-        y0 = _cross3(z, x0)
-        frames = []
-        for k in range(rolls):
-            a = 2.0 * math.pi * k / rolls
-            frames.append(pad_frame(point_m, normal, math.cos(a) * x0 + math.sin(a) * y0))
-        found = [(s.distance_rad, s.q) for s in self.ik.nearest_each(frames, seed) if s is not None]
-        found.sort(key=lambda f: f[0])
-        return [q for _, q in found]
+        return self.poses_on_each(np.asarray(point_m)[None], np.asarray(normal)[None], rolls, seed)[
+            0
+        ]
+
+    def poses_on_each(
+        self, points_m: np.ndarray, normals: np.ndarray, rolls: int, seed: np.ndarray
+    ) -> list[list[np.ndarray]]:
+        """`poses_on` of each point (n, 3) [m] and outward normal (n, 3): the pad frames of
+        every roll of every point at once (`pad_frames`), solved in one `RobotIK.nearest_each`
+        (the same poses, bit for bit)."""
+        z = -np.asarray(normals, dtype=float)
+        z = z / np.sqrt((z * z).sum(axis=1))[:, None]
+        helper = np.where((np.abs(z[:, 2]) < 0.9)[:, None], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0])
+        x0 = _cross_rows(helper, z)
+        x0 = x0 / np.sqrt((x0 * x0).sum(axis=1))[:, None]
+        y0 = _cross_rows(z, x0)
+        turns = [2.0 * math.pi * k / rolls for k in range(rolls)]
+        along = np.stack([math.cos(a) * x0 + math.sin(a) * y0 for a in turns], axis=1)
+        n = len(z)
+        frames = pad_frames(
+            np.repeat(points_m, rolls, axis=0),
+            np.repeat(normals, rolls, axis=0),
+            along.reshape(n * rolls, 3),
+        )
+        solutions = self.ik.nearest_each(frames, seed)
+        out = []
+        for i in range(n):
+            found = [(s.distance_rad, s.q) for s in solutions[i * rolls : (i + 1) * rolls] if s]
+            found.sort(key=lambda f: f[0])
+            out.append([q for _, q in found])
+        return out
 
     def scene_at(self, scene_model: CoupledModel, x: np.ndarray) -> SceneAt:
         """The scene's collision objects placed at the holder-and-arm state ``x`` (10), for
@@ -277,13 +356,27 @@ class WiperModel:
         # (`toolkit.bathing.scene_with_wiper`), are not obstacles of the wiper
         keep = [j for j in range(len(objects)) if not m.owners[j].startswith(PREFIX)]
         placed = [m.geom_data.oMg[j] for j in keep]
+        geometries = [objects[j].geometry for j in keep]
+        boxes = [k for k, g in enumerate(geometries) if isinstance(g, coal.Box)]
+        capsules = [k for k, g in enumerate(geometries) if isinstance(g, coal.Capsule)]
+        ends = [
+            [placed[k].act(np.array([0.0, 0.0, z * geometries[k].halfLength])) for z in (-1, 1)]
+            for k in capsules
+        ]
         return SceneAt(
-            geometries=[objects[j].geometry for j in keep],
+            geometries=geometries,
             transforms=[coal.Transform3s(M.rotation, M.translation) for M in placed],
             owners=[m.owners[j] for j in keep],
             centres_m=np.array([_centre(objects[j], M) for j, M in zip(keep, placed, strict=True)]),
-            radii_m=np.array([objects[j].geometry.aabb_radius for j in keep]),
+            radii_m=np.array([g.aabb_radius for g in geometries]),
             skin=np.array([m.owners[j].startswith("human_") for j in keep]),
+            box_columns=np.array(boxes, dtype=int),
+            box_rotations=np.array([placed[k].rotation for k in boxes]).reshape(-1, 3, 3),
+            box_centres_m=np.array([placed[k].translation for k in boxes]).reshape(-1, 3),
+            box_half_m=np.array([geometries[k].halfSide for k in boxes]).reshape(-1, 3),
+            capsule_columns=np.array(capsules, dtype=int),
+            capsule_ends_m=np.array(ends).reshape(-1, 2, 3),
+            capsule_radii_m=np.array([geometries[k].radius for k in capsules]),
         )
 
     def collisions(
@@ -309,56 +402,217 @@ class WiperModel:
         pin.updateGeometryPlacements(
             self.model, self.data, self.geometry, self.geometry_data, np.asarray(q, dtype=float)
         )
-        margin = self.clearance_m if margin_m is None else float(margin_m)
-        out = []
-        request, result = coal.CollisionRequest(), coal.CollisionResult()
-        request.security_margin = margin
-        touching = coal.CollisionRequest()  # the plate on the skin: at no margin
-        objects = self.geometry.geometryObjects
-        oMg = self.geometry_data.oMg
-        placements = [(M.rotation, M.translation) for M in oMg]
+        placements = [(M.rotation, M.translation) for M in self.geometry_data.oMg]
         rotations = np.array([R for R, _ in placements])
-        centres = np.einsum("nij,nj->ni", rotations, self._local_centres) + np.array(
-            [t for _, t in placements]
+        translations = np.array([t for _, t in placements])
+        return self._collisions_placed(
+            rotations, translations, scene, first, skin, margin_m, near_skin
         )
-        # bounding spheres that meet (or come within the margin): (objects, scene objects)
-        gaps = np.sqrt(((centres[:, None, :] - scene.centres_m[None, :, :]) ** 2).sum(axis=2))
-        meet = gaps <= scene.radii_m[None, :] + self._radii[:, None] + margin
+
+    def first_free_each(
+        self, groups: list[tuple[np.ndarray, bool | str]], scene: SceneAt
+    ) -> list[tuple[int, list[WiperCollision]]]:
+        """For each group ``(Q, skin)`` of wiper states (n, 6), in order: the index of the first
+        that `collisions` (``first=True``, that ``skin``) finds free (-1 if none), and the first
+        collision of its first state (empty where that one is free). The parts of every state
+        are placed, and their bounding spheres tested, all at once; the exact tests then run
+        state by state, as `collisions` runs them, up to each group's first free state."""
+        sizes = [len(Q) for Q, _ in groups]
+        if not sum(sizes):
+            return [(-1, []) for _ in groups]
+        rotations, translations = self.object_poses(np.concatenate([Q for Q, _ in groups]))
+        _, meet, near = self._spheres(rotations, translations, scene, self.clearance_m)
+        out = []
+        row = 0
+        for (_, skin), n in zip(groups, sizes, strict=True):
+            found, hits0 = -1, []
+            if skin:  # the pad on the skin: where it is meant to be
+                meet[row : row + n, self._pad] &= ~self._on_skin(scene, skin)
+            for k in range(row, row + n):
+                hits = self._exact(
+                    rotations[k],
+                    translations[k],
+                    meet[k],
+                    near[k],
+                    scene,
+                    True,
+                    skin,
+                    False,
+                    self.clearance_m,
+                )
+                if not hits:
+                    found = k - row
+                    break
+                if k == row:
+                    hits0 = hits
+            out.append((found, hits0))
+            row += n
+        return out
+
+    def leading_free(self, Q: np.ndarray, scene: SceneAt, skin: bool | str = False) -> int:
+        """How many of the wiper states ``Q`` (n, 6), from the first on, `collisions`
+        (``first=True``, ``skin``) finds free: ``n`` where all are. Checked in batches (8
+        states, then twice as many each time) placed and bounded at once, state by state
+        within a batch up to the first collision."""
+        Q = np.asarray(Q, dtype=float).reshape(-1, 6)
+        start, size = 0, _FIRST_BATCH
+        while start < len(Q):
+            batch = Q[start : start + size]
+            rotations, translations = self.object_poses(batch)
+            _, meet, near = self._spheres(rotations, translations, scene, self.clearance_m)
+            if skin:
+                meet[:, self._pad] &= ~self._on_skin(scene, skin)
+            for k in range(len(batch)):
+                hits = self._exact(
+                    rotations[k],
+                    translations[k],
+                    meet[k],
+                    near[k],
+                    scene,
+                    True,
+                    skin,
+                    False,
+                    self.clearance_m,
+                )
+                if hits:
+                    return start + k
+            start, size = start + len(batch), 2 * size
+        return len(Q)
+
+    def object_poses(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The world rotations (n, K, 3, 3) and positions (n, K, 3) [m] of the wiper's K
+        collision objects at states ``Q`` (n, 6): the model's kinematics on stacked rows (what
+        `pinocchio.updateGeometryPlacements` computes for one state)."""
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        n = len(Q)
+        R = [np.broadcast_to(np.eye(3), (n, 3, 3))]  # per joint id (0: the world)
+        p = [np.zeros((n, 3))]
+        tree = self._tree
+        for k, (parent, column) in enumerate(zip(tree.parents, tree.columns, strict=True)):
+            placement, skew = tree.placements[k], self._skews[k]
+            q = Q[:, column, None, None]
+            turn = np.eye(3) + np.sin(q) * skew + (1.0 - np.cos(q)) * (skew @ skew)
+            p.append(p[parent] + R[parent] @ placement[:3, 3])
+            R.append(R[parent] @ placement[:3, :3] @ turn)
+        R_joint, p_joint = np.stack(R, axis=1), np.stack(p, axis=1)  # (n, J + 1, ...)
+        Rj, pj = R_joint[:, self._object_joint], p_joint[:, self._object_joint]
+        rotations = Rj @ self._object_rotation
+        translations = pj + np.einsum("nkij,kj->nki", Rj, self._object_translation)
+        return rotations, translations
+
+    def _on_skin(self, scene: SceneAt, skin: bool | str) -> np.ndarray:
+        """Which of ``scene``'s objects are the skin the pad may touch: all the arm's, or one
+        segment's (``skin`` a link's name)."""
+        return scene.skin if skin is True else np.array([o == skin for o in scene.owners])
+
+    def _spheres(
+        self,
+        rotations: np.ndarray,
+        translations: np.ndarray,
+        scene: SceneAt,
+        margin: float,
+        shapes: bool = True,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The bounding-sphere stage of `collisions` for the parts placed at ``rotations``
+        (..., K, 3, 3) and ``translations`` (..., K, 3): the spheres' centres (..., K, 3), which
+        of them meet a scene object's (or come within ``margin``; (..., K, S)), and which of
+        the wiper's own pairs meet (the robot's links at no margin, its tool at ``margin``).
+        With ``shapes``, a sphere that meets a box's or a capsule's bounding sphere is tested
+        against the box or capsule itself (exactly: a part inside its sphere cannot come
+        nearer), so that coal is asked about fewer pairs and finds the same collisions."""
+        centres = np.einsum("...ij,...j->...i", rotations, self._local_centres) + translations
+        diff = centres[..., :, None, :] - scene.centres_m
+        gaps = np.sqrt((diff**2).sum(axis=-1))
+        meet = gaps <= scene.radii_m + self._radii[:, None] + margin
+        if shapes and len(scene.box_columns):  # the spheres against the boxes themselves
+            offset = centres[..., :, None, :] - scene.box_centres_m  # (..., K, B, 3)
+            local = np.einsum("bji,...bj->...bi", scene.box_rotations, offset)
+            outside = np.maximum(np.abs(local) - scene.box_half_m, 0.0)
+            near_box = np.sqrt((outside**2).sum(axis=-1)) <= self._radii[:, None] + margin
+            meet[..., scene.box_columns] &= near_box
+        if shapes and len(scene.capsule_columns):  # and against the capsules
+            a, b = scene.capsule_ends_m[:, 0], scene.capsule_ends_m[:, 1]
+            axis = b - a
+            offset = centres[..., :, None, :] - a  # (..., K, C, 3)
+            along = (offset * axis).sum(axis=-1) / np.maximum((axis * axis).sum(axis=-1), 1e-30)
+            t = np.clip(along, 0.0, 1.0)  # the axis' point nearest the centre
+            gap = np.sqrt(((offset - t[..., None] * axis) ** 2).sum(axis=-1))
+            reach = scene.capsule_radii_m + self._radii[:, None] + margin
+            meet[..., scene.capsule_columns] &= gap <= reach
+        reach = self._pair_radii + np.where(self._pair_tool, margin, 0.0)
+        d = centres[..., self._pair_a, :] - centres[..., self._pair_b, :]
+        near = (d * d).sum(axis=-1) <= reach**2
+        return centres, meet, near
+
+    def _collisions_placed(
+        self,
+        rotations: np.ndarray,
+        translations: np.ndarray,
+        scene: SceneAt,
+        first: bool = False,
+        skin: bool | str = True,
+        margin_m: float | None = None,
+        near_skin: bool | str = False,
+    ) -> list[WiperCollision]:
+        """`collisions` with the wiper's objects at world ``rotations`` (K, 3, 3) and
+        ``translations`` (K, 3) [m]."""
+        margin = self.clearance_m if margin_m is None else float(margin_m)
+        # one state: the boxes and capsules' own tests cost more than the coal calls they save
+        _, meet, near = self._spheres(rotations, translations, scene, margin, shapes=False)
         if skin:  # the pad on the skin: where it is meant to be
-            on = scene.skin if skin is True else np.array([o == skin for o in scene.owners])
-            meet[self._pad] &= ~on
+            meet[self._pad] &= ~self._on_skin(scene, skin)
+        return self._exact(
+            rotations, translations, meet, near, scene, first, skin, near_skin, margin
+        )
+
+    def _exact(
+        self,
+        rotations: np.ndarray,
+        translations: np.ndarray,
+        meet: np.ndarray,
+        near: np.ndarray,
+        scene: SceneAt,
+        first: bool,
+        skin: bool | str,
+        near_skin: bool | str,
+        margin: float,
+    ) -> list[WiperCollision]:
+        """The exact stage of `collisions`: coal on the pairs whose spheres meet (``meet``:
+        parts against scene objects, ``near``: the wiper's own pairs)."""
+        out = []
+        request = self._requests.get(margin)
+        if request is None:  # (requests are only read by coal: one per margin serves)
+            request = self._requests[margin] = coal.CollisionRequest()
+            request.security_margin = margin
+        touching, result = self._touching, self._result  # the plate on the skin: at no margin
+        geometries = self._geometries
         placed: dict[int, coal.Transform3s] = {}
         rows, cols = np.nonzero(meet[::-1])  # the tool's parts (last in the model) first
         wiped = skin if isinstance(skin, str) else near_skin
-        for i, j in zip((len(objects) - 1 - rows).tolist(), cols.tolist(), strict=True):
-            obj, part = objects[i], self.parts[i]
+        for i, j in zip((len(geometries) - 1 - rows).tolist(), cols.tolist(), strict=True):
             if i not in placed:
-                placed[i] = coal.Transform3s(*placements[i])
+                placed[i] = coal.Transform3s(rotations[i], translations[i])
             result.clear()
-            geometry, T = scene.geometries[j], scene.transforms[j]
             # on a stroke the plate is the pad's thickness off the skin, by design
-            face = (skin or near_skin) and part in ("plate", "pad_link") and scene.skin[j]
+            face = (skin or near_skin) and self._face[i] and scene.skin[j]
             if face and isinstance(wiped, str):  # the other segment: kept at the margin
                 face = scene.owners[j] == wiped
             req = touching if face else request
-            if coal.collide(obj.geometry, placed[i], geometry, T, req, result):
-                out.append(WiperCollision(part, scene.owners[j]))
+            T = scene.transforms[j]
+            if coal.collide(geometries[i], placed[i], scene.geometries[j], T, req, result):
+                out.append(WiperCollision(self.parts[i], scene.owners[j]))
                 if first:
                     return out
         # the wiper folded into itself: the robot's links run close by design (no margin), its
         # tool keeps the margin from them
-        reach = self._pair_radii + np.where(self._pair_tool, margin, 0.0)
-        d = centres[self._pair_a] - centres[self._pair_b]
-        near = np.flatnonzero((d * d).sum(axis=1) <= reach**2)  # their bounding spheres meet
-        for k in near:
+        for k in np.flatnonzero(near):
             a, b, tool = int(self._pair_a[k]), int(self._pair_b[k]), bool(self._pair_tool[k])
             result.clear()
             for i in (a, b):
                 if i not in placed:
-                    placed[i] = coal.Transform3s(*placements[i])
-            ga, gb = objects[a].geometry, objects[b].geometry
+                    placed[i] = coal.Transform3s(rotations[i], translations[i])
             req = request if tool else touching
-            if coal.collide(ga, placed[a], gb, placed[b], req, result):
+            if coal.collide(geometries[a], placed[a], geometries[b], placed[b], req, result):
                 out.append(WiperCollision(self.parts[a], PREFIX + self.parts[b]))
                 if first:
                     return out
