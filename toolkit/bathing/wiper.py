@@ -219,6 +219,9 @@ def pad_frames(points_m: np.ndarray, normals: np.ndarray, along: np.ndarray) -> 
 
 
 _FIRST_BATCH = 8  # states `WiperModel.leading_free` checks in its first batch
+# kept beyond the margin by the bounding stage's box and capsule tests [m]: coal's GJK decides a
+# contact to about 1e-6 m, so a pair that close to the margin goes on to coal
+_SHAPE_SLACK_M = 1e-5
 
 
 class WiperModel:
@@ -482,7 +485,8 @@ class WiperModel:
     def object_poses(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The world rotations (n, K, 3, 3) and positions (n, K, 3) [m] of the wiper's K
         collision objects at states ``Q`` (n, 6): the model's kinematics on stacked rows (what
-        `pinocchio.updateGeometryPlacements` computes for one state)."""
+        `pinocchio.updateGeometryPlacements` computes for one state, to rounding: products in
+        another order)."""
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
         n = len(Q)
         R = [np.broadcast_to(np.eye(3), (n, 3, 3))]  # per joint id (0: the world)
@@ -528,8 +532,8 @@ class WiperModel:
             offset = centres[..., :, None, :] - scene.box_centres_m  # (..., K, B, 3)
             local = np.einsum("bji,...bj->...bi", scene.box_rotations, offset)
             outside = np.maximum(np.abs(local) - scene.box_half_m, 0.0)
-            near_box = np.sqrt((outside**2).sum(axis=-1)) <= self._radii[:, None] + margin
-            meet[..., scene.box_columns] &= near_box
+            gap = np.sqrt((outside**2).sum(axis=-1))
+            meet[..., scene.box_columns] &= gap <= self._radii[:, None] + margin + _SHAPE_SLACK_M
         if shapes and len(scene.capsule_columns):  # and against the capsules
             a, b = scene.capsule_ends_m[:, 0], scene.capsule_ends_m[:, 1]
             axis = b - a
@@ -537,7 +541,7 @@ class WiperModel:
             along = (offset * axis).sum(axis=-1) / np.maximum((axis * axis).sum(axis=-1), 1e-30)
             t = np.clip(along, 0.0, 1.0)  # the axis' point nearest the centre
             gap = np.sqrt(((offset - t[..., None] * axis) ** 2).sum(axis=-1))
-            reach = scene.capsule_radii_m + self._radii[:, None] + margin
+            reach = scene.capsule_radii_m + self._radii[:, None] + margin + _SHAPE_SLACK_M
             meet[..., scene.capsule_columns] &= gap <= reach
         reach = self._pair_radii + np.where(self._pair_tool, margin, 0.0)
         d = centres[..., self._pair_a, :] - centres[..., self._pair_b, :]
