@@ -120,11 +120,18 @@ def choose_next_pose(
     left = max(int(remaining.sum()), 1)
     w = options.closeness_weight
 
+    scores: dict[bytes, ScoredPose] = {}  # the climb comes back to poses it scored
+
     def score(x: np.ndarray) -> ScoredPose:
+        found = scores.get(x.tobytes())
+        if found is not None:
+            return found
         reach = reach_targets(wiper, system.model, x, targets, only=remaining)
         exposed = int((reach.reachable & remaining).sum())
         close = _closeness(x_now, x)
-        return ScoredPose(x, (1.0 - w) * exposed / left + w * close, exposed, close, reach)
+        found = ScoredPose(x, (1.0 - w) * exposed / left + w * close, exposed, close, reach)
+        scores[x.tobytes()] = found
+        return found
 
     rank = _RANKS[method]
     scored = [score(sample_goal(system, rng, reference=x_now)) for _ in range(options.candidates)]
