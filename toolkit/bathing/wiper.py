@@ -27,6 +27,7 @@ import pinocchio as pin
 
 from toolkit.bathing.task import BathingTask
 from toolkit.errors import SceneError
+from toolkit.geometry.numpy_kinematics import TreeKinematics
 from toolkit.geometry.tree import KinematicTree
 from toolkit.human_arm import origin_xml
 from toolkit.model import (
@@ -257,18 +258,16 @@ class WiperModel:
             if abs(joints[a] - joints[b]) >= 2
         ]
         objects = self.geometry.geometryObjects
-        # the kinematics of `object_poses`: each joint's axis as a cross-product matrix, each
-        # object's joint and placement on it
-        self._tree = KinematicTree.from_pinocchio(
-            self.model,
-            np.arange(self.model.nq),
-            self.model.lowerPositionLimit,
-            self.model.upperPositionLimit,
+        # the kinematics of `object_poses`: the model's joints, each object's joint and
+        # placement on it
+        self._kinematics = TreeKinematics(
+            KinematicTree.from_pinocchio(
+                self.model,
+                np.arange(self.model.nq),
+                self.model.lowerPositionLimit,
+                self.model.upperPositionLimit,
+            )
         )
-        self._skews = [
-            np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-            for a in self._tree.axes
-        ]
         self._object_joint = np.array([o.parentJoint for o in objects], dtype=int)
         self._object_rotation = np.array([o.placement.rotation for o in objects])
         self._object_translation = np.array([o.placement.translation for o in objects])
@@ -484,21 +483,10 @@ class WiperModel:
 
     def object_poses(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The world rotations (n, K, 3, 3) and positions (n, K, 3) [m] of the wiper's K
-        collision objects at states ``Q`` (n, 6): the model's kinematics on stacked rows (what
+        collision objects at states ``Q`` (n, 6): `TreeKinematics` on stacked rows (what
         `pinocchio.updateGeometryPlacements` computes for one state, to rounding: products in
         another order)."""
-        Q = np.atleast_2d(np.asarray(Q, dtype=float))
-        n = len(Q)
-        R = [np.broadcast_to(np.eye(3), (n, 3, 3))]  # per joint id (0: the world)
-        p = [np.zeros((n, 3))]
-        tree = self._tree
-        for k, (parent, column) in enumerate(zip(tree.parents, tree.columns, strict=True)):
-            placement, skew = tree.placements[k], self._skews[k]
-            q = Q[:, column, None, None]
-            turn = np.eye(3) + np.sin(q) * skew + (1.0 - np.cos(q)) * (skew @ skew)
-            p.append(p[parent] + R[parent] @ placement[:3, 3])
-            R.append(R[parent] @ placement[:3, :3] @ turn)
-        R_joint, p_joint = np.stack(R, axis=1), np.stack(p, axis=1)  # (n, J + 1, ...)
+        R_joint, p_joint = self._kinematics.joint_transforms(np.asarray(Q, dtype=float))
         Rj, pj = R_joint[:, self._object_joint], p_joint[:, self._object_joint]
         rotations = Rj @ self._object_rotation
         translations = pj + np.einsum("nkij,kj->nki", Rj, self._object_translation)

@@ -123,8 +123,9 @@ def damped_least_squares(
             return q, ev, it
 
 
-class NumpyKinematics:
-    """Batched forward kinematics, frame Jacobians, local IK and the contact residual."""
+class TreeKinematics:
+    """Batched forward kinematics of any `KinematicTree` of one-angle joints (the coupled
+    model's, or a second robot's: `toolkit.bathing.WiperModel`)."""
 
     def __init__(self, tree: KinematicTree) -> None:
         self.tree = tree
@@ -136,8 +137,6 @@ class NumpyKinematics:
             R = M[:3, :3]
             self._stack[k + 1] = np.hstack([R, R @ skew, (R @ a)[:, None], M[:3, 3:4]])
         self._wanted: dict[tuple[int, ...], frozenset[int]] = {}
-        self.grasp_robot = tree.frames[GRASP_ROBOT_FRAME]
-        self.grasp_human = tree.frames[GRASP_HUMAN_FRAME]
 
     def walk(
         self, x: np.ndarray, joints: tuple[int, ...] | None = None
@@ -190,6 +189,15 @@ class NumpyKinematics:
         for j, (Rj, pj) in poses.items():
             R[:, j], p[:, j] = Rj, pj
         return R, p
+
+
+class NumpyKinematics(TreeKinematics):
+    """Batched forward kinematics, frame Jacobians, local IK and the contact residual."""
+
+    def __init__(self, tree: KinematicTree) -> None:
+        super().__init__(tree)
+        self.grasp_robot = tree.frames[GRASP_ROBOT_FRAME]
+        self.grasp_human = tree.frames[GRASP_HUMAN_FRAME]
 
     def frame_pose(
         self, x: np.ndarray, frame: FrameSpec, poses: dict[int, Any] | None = None
