@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import weakref
 import xml.etree.ElementTree as ET
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -419,36 +419,21 @@ class WiperModel:
         collision of its first state (empty where that one is free). The parts of every state
         are placed, and their bounding spheres tested, all at once; the exact tests then run
         state by state, as `collisions` runs them, up to each group's first free state."""
-        sizes = [len(Q) for Q, _ in groups]
-        if not sum(sizes):
+        if not sum(len(Q) for Q, _ in groups):
             return [(-1, []) for _ in groups]
-        rotations, translations = self.object_poses(np.concatenate([Q for Q, _ in groups]))
-        _, meet, near = self._spheres(rotations, translations, scene, self.clearance_m)
+        placed = self._placed(np.concatenate([Q for Q, _ in groups]), scene)
         out = []
         row = 0
-        for (_, skin), n in zip(groups, sizes, strict=True):
+        for Q, skin in groups:
             found, hits0 = -1, []
-            if skin:  # the pad on the skin: where it is meant to be
-                meet[row : row + n, self._pad] &= ~self._on_skin(scene, skin)
-            for k in range(row, row + n):
-                hits = self._exact(
-                    rotations[k],
-                    translations[k],
-                    meet[k],
-                    near[k],
-                    scene,
-                    True,
-                    skin,
-                    False,
-                    self.clearance_m,
-                )
+            for k, hits in enumerate(self._hits(placed, range(row, row + len(Q)), scene, skin)):
                 if not hits:
-                    found = k - row
+                    found = k
                     break
-                if k == row:
+                if k == 0:
                     hits0 = hits
             out.append((found, hits0))
-            row += n
+            row += len(Q)
         return out
 
     def leading_free(self, Q: np.ndarray, scene: SceneAt, skin: bool | str = False) -> int:
@@ -460,26 +445,34 @@ class WiperModel:
         start, size = 0, _FIRST_BATCH
         while start < len(Q):
             batch = Q[start : start + size]
-            rotations, translations = self.object_poses(batch)
-            _, meet, near = self._spheres(rotations, translations, scene, self.clearance_m)
-            if skin:
-                meet[:, self._pad] &= ~self._on_skin(scene, skin)
-            for k in range(len(batch)):
-                hits = self._exact(
-                    rotations[k],
-                    translations[k],
-                    meet[k],
-                    near[k],
-                    scene,
-                    True,
-                    skin,
-                    False,
-                    self.clearance_m,
-                )
+            placed = self._placed(batch, scene)
+            for k, hits in enumerate(self._hits(placed, range(len(batch)), scene, skin)):
                 if hits:
                     return start + k
             start, size = start + len(batch), 2 * size
         return len(Q)
+
+    def _placed(self, Q: np.ndarray, scene: SceneAt) -> tuple[np.ndarray, ...]:
+        """The parts of states ``Q`` (n, 6) placed (`object_poses`) and their bounding stage
+        against ``scene`` at the clearance (`_spheres`): rotations, translations, the pairs
+        whose spheres meet and the wiper's own that do."""
+        rotations, translations = self.object_poses(Q)
+        _, meet, near = self._spheres(rotations, translations, scene, self.clearance_m)
+        return rotations, translations, meet, near
+
+    def _hits(
+        self, placed: tuple[np.ndarray, ...], rows: range, scene: SceneAt, skin: bool | str
+    ) -> Iterator[list[WiperCollision]]:
+        """`collisions` (``first=True``, ``skin``) of the states ``rows`` of ``placed``
+        (`_placed`), one after the other, as they are asked for."""
+        rotations, translations, meet, near = placed
+        if skin:  # the pad on the skin: where it is meant to be
+            meet[rows.start : rows.stop, self._pad] &= ~self._on_skin(scene, skin)
+        for k in rows:
+            yield self._exact(
+                rotations[k], translations[k], meet[k], near[k], scene, True, skin, False,
+                self.clearance_m,
+            )  # fmt: skip
 
     def object_poses(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The world rotations (n, K, 3, 3) and positions (n, K, 3) [m] of the wiper's K
