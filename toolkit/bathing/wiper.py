@@ -171,30 +171,8 @@ def wiper_urdf(
     return "\n".join(parts)
 
 
-def _cross3(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``u x v`` of two 3-vectors, written out (numpy's cross costs more than the rest here;
-    the same products and differences, so the same bits)."""
-    return np.array(
-        (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
-    )
-
-
-def pad_frame(point_m: np.ndarray, normal: np.ndarray, along: np.ndarray) -> np.ndarray:
-    """4x4 world pose of the pad's face on ``point_m`` [m]: its z axis along ``-normal`` (the
-    skin's outward normal), its x axis along ``along`` (made normal to z)."""
-    z = -np.asarray(normal, dtype=float)
-    z = z / math.sqrt(z @ z)
-    x = np.asarray(along, dtype=float) - (along @ z) * z
-    x = x / math.sqrt(x @ x)
-    T = np.eye(4)
-    T[:3, 0], T[:3, 2] = x, z
-    T[:3, 1] = _cross3(z, x)
-    T[:3, 3] = point_m
-    return T
-
-
 def _cross_rows(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``u x v`` row by row (n, 3), written out as `_cross3` is (the same bits)."""
+    """``u x v`` row by row (n, 3), written out (numpy's cross costs more than the rest here)."""
     return np.stack(
         (
             u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1],
@@ -206,7 +184,9 @@ def _cross_rows(u: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def pad_frames(points_m: np.ndarray, normals: np.ndarray, along: np.ndarray) -> np.ndarray:
-    """`pad_frame` of each row (n, 3) of the three: (n, 4, 4), the same bits."""
+    """4x4 world poses (n, 4, 4) of the pad's face on each of ``points_m`` (n, 3) [m]: its z
+    axis along ``-normals`` (the skin's outward normals), its x axis along ``along`` (made
+    normal to z)."""
     z = -np.asarray(normals, dtype=float)
     z = z / np.sqrt((z * z).sum(axis=1))[:, None]
     along = np.asarray(along, dtype=float)
@@ -217,6 +197,13 @@ def pad_frames(points_m: np.ndarray, normals: np.ndarray, along: np.ndarray) -> 
     T[:, :3, 3] = points_m
     T[:, 3, 3] = 1.0
     return T
+
+
+def pad_frame(point_m: np.ndarray, normal: np.ndarray, along: np.ndarray) -> np.ndarray:
+    """4x4 world pose of the pad's face on ``point_m`` [m]: its z axis along ``-normal`` (the
+    skin's outward normal), its x axis along ``along`` (made normal to z)."""
+    rows = (np.asarray(v, dtype=float)[None] for v in (point_m, normal, along))
+    return pad_frames(*rows)[0]
 
 
 _FIRST_BATCH = 8  # states `WiperModel.leading_free` checks in its first batch
@@ -312,9 +299,8 @@ class WiperModel:
         """Joint angles (6) that put the pad's face on ``point_m`` [m] with its z axis along
         ``-normal`` (the skin's outward unit normal), at ``rolls`` rolls about the normal: for
         each roll the in-limit branch nearest ``seed``, nearest rolls first."""
-        return self.poses_on_each(np.asarray(point_m)[None], np.asarray(normal)[None], rolls, seed)[
-            0
-        ]
+        points, normals = np.asarray(point_m)[None], np.asarray(normal)[None]
+        return self.poses_on_each(points, normals, rolls, seed)[0]
 
     def poses_on_each(
         self, points_m: np.ndarray, normals: np.ndarray, rolls: int, seed: np.ndarray
